@@ -1,0 +1,66 @@
+# The paper's architecture scaled to train on a 2-core CPU (tests, CI, the shipped checkpoint).
+# Same modules and wiring as model_paper.yaml; only widths, counts and resolutions shrink:
+#   40^3 voxels (2.5 cm over the same 1 m cube), patch 5 -> 8^3 = 512 voxel tokens + 77 language,
+#   128 x 128 latents, 2 self-attention blocks, field 128 wide with 2 blocks, 128 rays of 32+16+16.
+# The feature width matches the offline MiniLM teacher/language encoder (384).
+name: cpu
+use_neural_field: true
+episode_keyframes: 25
+scene:
+  voxel_size: 40
+  bounds_min: [-0.3, -0.5, 0.6]
+  bounds_max: [0.7, 0.5, 1.6]
+  channel_order: peract
+encoder:
+  channels: [8, 16, 16, 32]
+  out_channels: 32
+  leaky_relu_slope: 0.02
+field:
+  pe_frequencies: 6
+  pe_freq_factor: 1.0
+  hidden_dim: 128
+  num_blocks: 2
+  feature_dim: 384
+  use_view_dirs: true
+  density_activation: relu
+render:
+  rays_per_step: 128
+  num_coarse: 32
+  num_fine_depth: 16
+  num_fine_extra: 16
+  fine_extra: uniform
+  depth_guide: coarse
+  depth_std: 0.001
+  near: 0.1
+  far: 4.0
+  perturb: true
+perceiver:
+  patch_size: 5
+  patch_channels: 32
+  num_latents: 128
+  latent_dim: 128
+  depth: 2
+  self_heads: 4
+  self_dim_head: 32
+  cross_heads: 1
+  cross_dim_head: 32
+  ff_mult: 2
+  lang_tokens: 77
+  lang_dim: 384                 # MiniLM token features (offline default)
+  proprio_dim: 4
+  out_channels: 32
+  dropout: 0.0
+heads:
+  rotation_bins: 72
+  mlp_hidden: 64
+loss:
+  action_weight: 1.0
+  lambda_recon: 0.01
+  lambda_feat: 0.01
+optim:
+  lr: 0.0005
+  weight_decay: 1.0e-6
+  betas: [0.9, 0.999]
+  eps: 1.0e-6
+  batch_size: 2
+  iterations: 2000

@@ -1,0 +1,255 @@
+"""Configuration of the GNFactor network: one frozen dataclass per component.
+
+Every number of the paper configuration lives in config/model_paper.yaml; config/model_cpu.yaml is
+the same architecture scaled to train on a 2-core CPU. The dataclass defaults are the paper's
+values, so a partial file is still exact, and
+`load_config` rejects unknown keys by name so that a typo never silently falls back to a default.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+from gnfactor_ros.core.scene import ConfigError, SceneConfig, require as _require
+from gnfactor_ros.paths import config_dir
+
+
+@dataclass(frozen=True)
+class EncoderConfig:
+    """The light 3D UNet voxel encoder (paper appendix): three stride-2 stages and skips."""
+
+    channels: tuple[int, int, int, int] = (8, 16, 32, 64)
+    out_channels: int = 128
+    leaky_relu_slope: float = 0.02
+
+    def __post_init__(self) -> None:
+        _require(len(self.channels) == 4 and all(c > 0 for c in self.channels),
+                 f'encoder.channels={self.channels}: expected 4 positive widths')
+        _require(self.out_channels > 0, f'encoder.out_channels={self.out_channels}: expected > 0')
+
+
+@dataclass(frozen=True)
+class FieldConfig:
+    """The generalizable neural feature field MLP (paper appendix, NeRF-like)."""
+
+    pe_frequencies: int = 6          # L: sin/cos(2^k pi p), k < L, per axis -> 6 L dims
+    pe_freq_factor: float = 1.0      # official code: 1.5 (multiplies pi)
+    hidden_dim: int = 512
+    num_blocks: int = 5              # ResnetFC blocks
+    feature_dim: int = 512           # teacher feature channels (Stable Diffusion: 512)
+    use_view_dirs: bool = True
+    density_activation: str = 'relu'  # or 'softplus'
+
+    def __post_init__(self) -> None:
+        _require(self.pe_frequencies >= 0, f'field.pe_frequencies={self.pe_frequencies}: >= 0')
+        _require(self.hidden_dim > 0 and self.num_blocks >= 0 and self.feature_dim > 0,
+                 f'field sizes hidden_dim={self.hidden_dim}, num_blocks={self.num_blocks}, '
+                 f'feature_dim={self.feature_dim}: expected positive')
+        _require(self.density_activation in ('relu', 'softplus'),
+                 f"field.density_activation={self.density_activation!r}: 'relu' or 'softplus'")
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    """Ray sampling and volume rendering of the field (NeRF quadrature, coarse-to-fine)."""
+
+    rays_per_step: int = 512         # b_ray, from one random target view
+    num_coarse: int = 64             # uniform samples
+    num_fine_depth: int = 32         # depth-guided samples around the guide depth
+    num_fine_extra: int = 32         # extra fine samples, see fine_extra
+    fine_extra: str = 'uniform'      # 'uniform' (paper) or 'importance' (official code)
+    depth_guide: str = 'coarse'      # 'coarse': coarse pass's rendered depth (official);
+    #                                  'sensor': ground-truth depth of the target view when given
+    depth_std: float = 0.001         # metres, std of the depth-guided Gaussian (official)
+    near: float = 0.1
+    far: float = 4.0
+    perturb: bool = True             # stratified jitter of uniform samples in training
+
+    def __post_init__(self) -> None:
+        _require(self.rays_per_step > 0 and self.num_coarse > 0,
+                 f'render.rays_per_step={self.rays_per_step}, num_coarse={self.num_coarse}: > 0')
+        _require(self.num_fine_depth >= 0 and self.num_fine_extra >= 0,
+                 f'render fine samples {self.num_fine_depth}+{self.num_fine_extra}: expected >= 0')
+        _require(self.fine_extra in ('uniform', 'importance'),
+                 f"render.fine_extra={self.fine_extra!r}: expected 'uniform' or 'importance'")
+        _require(self.depth_guide in ('coarse', 'sensor'),
+                 f"render.depth_guide={self.depth_guide!r}: expected 'coarse' or 'sensor'")
+        _require(0.0 <= self.near < self.far, f'render near={self.near}, far={self.far}: '
+                                              'expected 0 <= near < far')
+        _require(self.depth_std > 0, f'render.depth_std={self.depth_std}: expected > 0')
+
+    @property
+    def num_fine(self) -> int:
+        return self.num_fine_depth + self.num_fine_extra
+
+
+@dataclass(frozen=True)
+class PerceiverConfig:
+    """PerAct's Perceiver IO over voxel patches + proprioception + language tokens."""
+
+    patch_size: int = 5              # Conv3d kernel = stride: 100^3 -> 20^3 tokens
+    patch_channels: int = 128        # voxel token width; proprio projected to the same width
+    num_latents: int = 2048
+    latent_dim: int = 512
+    depth: int = 6                   # latent self-attention blocks
+    self_heads: int = 8
+    self_dim_head: int = 64
+    cross_heads: int = 1
+    cross_dim_head: int = 64
+    ff_mult: int = 4                 # GEGLU feed-forward width multiplier
+    lang_tokens: int = 77
+    lang_dim: int = 512              # CLIP token features
+    proprio_dim: int = 4             # gripper open, two fingers, time
+    out_channels: int = 128          # v_PT channels after the trilinear upsample + projection
+    dropout: float = 0.1
+
+    def __post_init__(self) -> None:
+        for name in ('patch_size', 'patch_channels', 'num_latents', 'latent_dim', 'depth',
+                     'self_heads', 'self_dim_head', 'cross_heads', 'cross_dim_head', 'ff_mult',
+                     'lang_tokens', 'lang_dim', 'proprio_dim', 'out_channels'):
+            value = getattr(self, name)
+            _require(isinstance(value, int) and value > 0,
+                     f'perceiver.{name}={value!r}: expected a positive integer')
+        _require(0.0 <= self.dropout < 1.0, f'perceiver.dropout={self.dropout}: in [0, 1)')
+
+    @property
+    def token_dim(self) -> int:
+        """Width of every input token: voxel patch features concatenated with proprioception."""
+        return 2 * self.patch_channels
+
+
+@dataclass(frozen=True)
+class HeadsConfig:
+    """Q heads: translation over the grid; rotation, gripper and collision from pooled features."""
+
+    rotation_bins: int = 72          # 360 / 5 degrees per axis
+    mlp_hidden: int = 256
+
+    def __post_init__(self) -> None:
+        _require(self.rotation_bins > 0 and 360 % self.rotation_bins == 0,
+                 f'heads.rotation_bins={self.rotation_bins}: expected a divisor of 360')
+        _require(self.mlp_hidden > 0, f'heads.mlp_hidden={self.mlp_hidden}: expected > 0')
+
+    @property
+    def rotation_resolution_deg(self) -> float:
+        return 360.0 / self.rotation_bins
+
+
+@dataclass(frozen=True)
+class LossConfig:
+    """L = w_action * L_action + lambda_recon * (MSE_rgb + lambda_feat * MSE_feat)."""
+
+    action_weight: float = 1.0       # real cell: 0.1
+    lambda_recon: float = 0.01       # real cell: 1.0
+    lambda_feat: float = 0.01
+
+    def __post_init__(self) -> None:
+        for name in ('action_weight', 'lambda_recon', 'lambda_feat'):
+            _require(getattr(self, name) >= 0, f'loss.{name}={getattr(self, name)}: >= 0')
+
+
+@dataclass(frozen=True)
+class OptimConfig:
+    """LAMB with a constant learning rate (no schedule), as in the paper."""
+
+    lr: float = 5e-4
+    weight_decay: float = 1e-6
+    betas: tuple[float, float] = (0.9, 0.999)
+    eps: float = 1e-6
+    batch_size: int = 2
+    iterations: int = 100_000
+
+    def __post_init__(self) -> None:
+        _require(self.lr > 0, f'optim.lr={self.lr}: expected > 0')
+        _require(all(0.0 <= b < 1.0 for b in self.betas), f'optim.betas={self.betas}: in [0, 1)')
+        _require(self.batch_size > 0 and self.iterations > 0,
+                 f'optim batch_size={self.batch_size}, iterations={self.iterations}: > 0')
+
+
+@dataclass(frozen=True)
+class GNFactorConfig:
+    """The whole network. `use_neural_field=False` is the PerAct baseline from the same code."""
+
+    name: str = 'paper'
+    use_neural_field: bool = True
+    scene: SceneConfig = dataclasses.field(default_factory=SceneConfig)
+    encoder: EncoderConfig = dataclasses.field(default_factory=EncoderConfig)
+    field: FieldConfig = dataclasses.field(default_factory=FieldConfig)
+    render: RenderConfig = dataclasses.field(default_factory=RenderConfig)
+    perceiver: PerceiverConfig = dataclasses.field(default_factory=PerceiverConfig)
+    heads: HeadsConfig = dataclasses.field(default_factory=HeadsConfig)
+    loss: LossConfig = dataclasses.field(default_factory=LossConfig)
+    optim: OptimConfig = dataclasses.field(default_factory=OptimConfig)
+    # Episode length in keyframes for the proprioception time channel; ONE value for training and
+    # evaluation (the official code uses 15 and 25: a bug).
+    episode_keyframes: int = 25
+
+    def __post_init__(self) -> None:
+        n, p = self.scene.voxel_size, self.perceiver.patch_size
+        _require(n % p == 0, f'scene.voxel_size={n} is not divisible by perceiver.patch_size={p}')
+        _require(self.episode_keyframes >= 2,
+                 f'episode_keyframes={self.episode_keyframes}: expected >= 2')
+
+    @property
+    def patch_grid(self) -> int:
+        """Tokens per axis after patchifying the volume (paper: 100 / 5 = 20)."""
+        return self.scene.voxel_size // self.perceiver.patch_size
+
+    @property
+    def num_tokens(self) -> int:
+        """Perceiver input sequence length: voxel patches + language tokens (paper: 8077)."""
+        return self.patch_grid ** 3 + self.perceiver.lang_tokens
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+_SECTIONS: dict[str, type] = {
+    'scene': SceneConfig, 'encoder': EncoderConfig, 'field': FieldConfig,
+    'render': RenderConfig, 'perceiver': PerceiverConfig, 'heads': HeadsConfig,
+    'loss': LossConfig, 'optim': OptimConfig,
+}
+
+
+def _build_section(section: str, cls: type, values: Any) -> Any:
+    if not isinstance(values, Mapping):
+        raise ConfigError(f'config section {section!r}: expected a mapping, got {values!r}')
+    known = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - set(known))
+    if unknown:
+        raise ConfigError(f'unknown key(s) {unknown} in config section {section!r}; '
+                          f'expected some of {sorted(known)}')
+    kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
+    return cls(**kwargs)
+
+
+def config_from_dict(values: Mapping[str, Any]) -> GNFactorConfig:
+    """Build a config from a nested mapping (YAML or a checkpoint), rejecting unknown keys."""
+    top_known = {f.name for f in dataclasses.fields(GNFactorConfig)}
+    unknown = sorted(set(values) - top_known)
+    if unknown:
+        raise ConfigError(f'unknown top-level config key(s) {unknown}; '
+                          f'expected some of {sorted(top_known)}')
+    kwargs: dict[str, Any] = {}
+    for key, value in values.items():
+        cls = _SECTIONS.get(key)
+        kwargs[key] = _build_section(key, cls, value) if cls else value
+    return GNFactorConfig(**kwargs)
+
+
+def load_config(name_or_path: str | Path) -> GNFactorConfig:
+    """Load `paper` or `cpu` (config/model_<name>.yaml) or a path to a YAML file."""
+    path = Path(name_or_path)
+    if not path.suffix:
+        path = config_dir() / f'model_{name_or_path}.yaml'
+    if not path.is_file():
+        available = sorted(p.stem[len('model_'):] for p in config_dir().glob('model_*.yaml'))
+        raise ConfigError(f'model config {str(name_or_path)!r} not found at {path}; '
+                          f'expected a YAML path or one of {available}')
+    values = yaml.safe_load(path.read_text()) or {}
+    return config_from_dict(values)
