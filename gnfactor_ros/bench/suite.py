@@ -1,0 +1,166 @@
+"""The `gnfactor bench` suite: each case is timed next to a reference measured in the same run.
+
+- voxelizer: torch scatter implementation vs the plain reference, 128x128 and 640x480 clouds;
+- attention: fused scaled_dot_product_attention vs einsum attention of the Perceiver's shapes;
+- policy forward (select_action's network pass) at the paper and cpu configs;
+- one training step (forward, backward, LAMB) at both configs;
+- achieved GFLOP/s of the policy forward vs a large matmul.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from dataclasses import dataclass
+
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+
+from gnfactor_ros.bench.timing import measure, Row, Timing
+from gnfactor_ros.core.camera import CameraIntrinsics, deproject_depth
+from gnfactor_ros.core.synthetic_scene import render_tabletop
+from gnfactor_ros.core.voxelizer import Voxelizer
+from gnfactor_ros.core.voxelizer_reference import reference_voxelize
+from gnfactor_ros.model.attention import Attention
+from gnfactor_ros.model.batch import BatchKey, random_batch
+from gnfactor_ros.model.config import GNFactorConfig, load_config
+from gnfactor_ros.model.lamb import Lamb
+from gnfactor_ros.model.policy import GNFactorPolicy
+
+LOG = logging.getLogger(__name__)
+CAMERA_HZ = 30.0
+
+
+@dataclass(frozen=True)
+class BenchSettings:
+    """How much to run. `quick` shrinks everything to check the suite works (tests, CI)."""
+
+    configs: tuple[str, ...] = ('paper', 'cpu')
+    repeats: int = 5
+    slow_repeats: int = 3              # paper-config training steps and the plain reference
+    quick: bool = False
+    device: str = 'cpu'
+
+
+def bench_voxelizer(settings: BenchSettings) -> list[Row]:
+    scene = load_config(settings.configs[0]).scene
+    voxelizer = Voxelizer(scene, device=settings.device)
+    sizes = ((64, 48),) if settings.quick else ((128, 128), (640, 480))
+    rows = []
+    for width, height in sizes:
+        frame = render_tabletop(width, height)
+        intrinsics = CameraIntrinsics.from_matrix(frame.intrinsics, width=width, height=height)
+        cloud = deproject_depth(frame.depth, intrinsics, frame.camera_to_base, colors=frame.rgb)
+        points = torch.as_tensor(cloud.points, device=settings.device)
+        colors = torch.as_tensor(cloud.colors, device=settings.device)
+        fast = measure(lambda: voxelizer.voxelize(points, colors), repeats=settings.repeats)
+        slow = measure(lambda: reference_voxelize(cloud.points, cloud.colors, scene),
+                       repeats=settings.slow_repeats, warmup=0)
+        rate = 1.0 / fast.median_s
+        verdict = 'keeps up' if rate >= CAMERA_HZ else 'TOO SLOW'
+        rows.append(Row('voxelizer', f'{width}x{height} ({len(points)} pts, N={scene.voxel_size})',
+                        fast, 'plain reference', slow,
+                        f'{rate:.0f} Hz: {verdict} with a {CAMERA_HZ:.0f} Hz camera'))
+    return rows
+
+
+def bench_attention(settings: BenchSettings) -> list[Row]:
+    config = load_config('cpu' if settings.quick else 'paper')
+    p = config.perceiver
+    device = torch.device(settings.device)
+    latents = torch.randn(1, p.num_latents, p.latent_dim, device=device)
+    tokens = torch.randn(1, config.num_tokens, p.token_dim, device=device)
+    cases = {
+        f'latent self-attention ({p.num_latents}x{p.latent_dim}, {p.self_heads} heads)':
+            (dict(query_dim=p.latent_dim, heads=p.self_heads, dim_head=p.self_dim_head),
+             latents, None),
+        f'cross-attention latents <- {config.num_tokens} tokens':
+            (dict(query_dim=p.latent_dim, context_dim=p.token_dim, heads=p.cross_heads,
+                  dim_head=p.cross_dim_head), latents, tokens),
+    }
+    rows = []
+    for name, (kwargs, query, context) in cases.items():
+        timings = {}
+        for impl in ('fused', 'einsum'):
+            torch.manual_seed(0)
+            module = Attention(**kwargs, dropout=0.0, impl=impl).to(device).eval()
+            with torch.no_grad():
+                timings[impl] = measure(lambda: module(query, context), repeats=settings.repeats)
+        rows.append(Row('attention', name, timings['fused'], 'einsum attention',
+                        timings['einsum'], 'forward, batch 1'))
+    return rows
+
+
+def _policy_and_batch(config: GNFactorConfig, settings: BenchSettings, batch_size: int):
+    torch.manual_seed(0)
+    policy = GNFactorPolicy(config).to(settings.device)
+    return policy, random_batch(config, batch_size, torch.device(settings.device))
+
+
+def _matmul_reference(settings: BenchSettings) -> tuple[Timing, float]:
+    size = 512 if settings.quick else 2048
+    a = torch.randn(size, size, device=settings.device)
+    b = torch.randn(size, size, device=settings.device)
+    timing = measure(lambda: a @ b, repeats=settings.repeats)
+    return timing, 2 * size ** 3 / timing.median_s / 1e9
+
+
+def bench_policy(settings: BenchSettings) -> list[Row]:
+    rows = []
+    matmul, matmul_gflops = _matmul_reference(settings)
+    for name in settings.configs:
+        config = load_config(name)
+        policy, batch = _policy_and_batch(config, settings, 1)
+        policy.eval()
+        inputs = (batch[BatchKey.GRID], batch[BatchKey.PROPRIO], batch[BatchKey.LANG_TOKENS],
+                  batch[BatchKey.LANG_MASK])
+        with torch.no_grad():
+            forward = measure(lambda: policy.encode_and_act(*inputs), repeats=settings.repeats)
+            counter = FlopCounterMode(display=False)
+            with counter:
+                policy.encode_and_act(*inputs)
+        gflops = counter.get_total_flops() / forward.median_s / 1e9
+        rows.append(Row('policy forward', f'{name} (batch 1, no grad)', forward,
+                        f'matmul {matmul_gflops:.0f} GFLOP/s', matmul,
+                        f'{counter.get_total_flops() / 1e9:.1f} GFLOP -> {gflops:.1f} GFLOP/s = '
+                        f'{gflops / matmul_gflops:.0%} of matmul'))
+    return rows
+
+
+def bench_training_step(settings: BenchSettings) -> list[Row]:
+    rows = []
+    for name in settings.configs:
+        config = load_config(name)
+        timings = {}
+        for with_field in (True, False):
+            variant = dataclasses.replace(config, use_neural_field=with_field)
+            policy, batch = _policy_and_batch(variant, settings, config.optim.batch_size)
+            policy.train()
+            optimizer = Lamb(policy.parameters(), lr=config.optim.lr,
+                             weight_decay=config.optim.weight_decay)
+
+            def step() -> None:
+                optimizer.zero_grad(set_to_none=True)
+                loss, _ = policy(batch)
+                loss.backward()
+                optimizer.step()
+            repeats = settings.slow_repeats if name == 'paper' else settings.repeats
+            timings[with_field] = measure(step, repeats=repeats)
+        rows.append(Row('training step', f'{name} GNFactor (batch {config.optim.batch_size})',
+                        timings[True], 'PerAct baseline (no field)', timings[False],
+                        'speed-up < 1 = cost of the neural field'))
+    return rows
+
+
+CASES = {'voxelizer': bench_voxelizer, 'attention': bench_attention, 'policy': bench_policy,
+         'train': bench_training_step}
+
+
+def run_suite(settings: BenchSettings, only: tuple[str, ...] = ()) -> list[Row]:
+    rows: list[Row] = []
+    for name, case in CASES.items():
+        if only and name not in only:
+            continue
+        LOG.info('benchmark %s ...', name)
+        rows.extend(case(settings))
+    return rows

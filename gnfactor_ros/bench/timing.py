@@ -1,0 +1,65 @@
+"""Timing helpers for benchmarks: medians of repeated runs and markdown tables.
+
+This machine is noisy, so every number is a median over repeats after a warm-up, and every
+benchmark row is paired with a reference measured in the same run (report ratios, not absolutes).
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import torch
+
+
+@dataclass(frozen=True)
+class Timing:
+    median_s: float
+    min_s: float
+    repeats: int
+
+
+def measure(fn: Callable[[], object], *, repeats: int, warmup: int = 1) -> Timing:
+    """Median wall time of fn() over `repeats` runs after `warmup` untimed runs."""
+    for _ in range(warmup):
+        fn()
+    samples = []
+    for _ in range(repeats):
+        if torch.cuda.is_available():
+            torch.cuda.synchronize()
+        start = time.perf_counter()
+        fn()
+        if torch.cuda.is_available():
+            torch.cuda.synchronize()
+        samples.append(time.perf_counter() - start)
+    return Timing(median_s=statistics.median(samples), min_s=min(samples), repeats=repeats)
+
+
+@dataclass(frozen=True)
+class Row:
+    """One benchmark line: a case, its reference, and what the ratio means."""
+
+    group: str
+    case: str
+    value: Timing
+    reference_name: str
+    reference: Timing | None
+    note: str = ''
+
+    @property
+    def speedup(self) -> float | None:
+        """How many times faster the case is than its reference (> 1 = faster)."""
+        return None if self.reference is None else self.reference.median_s / self.value.median_s
+
+
+def markdown_table(rows: list[Row]) -> str:
+    lines = ['| group | case | median (ms) | reference | ref median (ms) | speed-up | note |',
+             '|---|---|---:|---|---:|---:|---|']
+    for row in rows:
+        ref = f'{row.reference.median_s * 1e3:.1f}' if row.reference else '-'
+        speedup = f'{row.speedup:.2f}x' if row.speedup is not None else '-'
+        lines.append(f'| {row.group} | {row.case} | {row.value.median_s * 1e3:.1f} | '
+                     f'{row.reference_name} | {ref} | {speedup} | {row.note} |')
+    return '\n'.join(lines)

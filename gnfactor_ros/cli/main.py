@@ -1,0 +1,39 @@
+"""`gnfactor`: the one user-facing command. Subcommands live in their own modules."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+from gnfactor_ros.cli import bench, demo, info
+
+SUBCOMMANDS = {'demo': demo, 'info': info, 'bench': bench}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog='gnfactor', description='GNFactor for an xArm7 cell: run, inspect and benchmark.')
+    parser.add_argument('-v', '--verbose', action='store_true', help='debug logging')
+    sub = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
+    for name, module in SUBCOMMANDS.items():
+        module.add_arguments(sub.add_parser(name, help=module.HELP, description=module.HELP))
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+                        format='%(levelname)s %(name)s: %(message)s')
+    try:
+        return int(SUBCOMMANDS[args.command].run(args) or 0)
+    except (ValueError, KeyError, FileNotFoundError) as error:
+        # Bad input from the user: one clear line, no traceback (use -v for it).
+        if args.verbose:
+            raise
+        print(f'gnfactor {args.command}: error: {error}', file=sys.stderr)
+        return 2
+
+
+if __name__ == '__main__':
+    sys.exit(main())

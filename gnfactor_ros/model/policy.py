@@ -1,0 +1,154 @@
+"""GNFactor: the voxel encoder shared by the Perceiver policy and the neural feature field.
+
+This file only wires the modules (nerfstudio style). `select_action` runs encoder -> Perceiver ->
+Q heads and never touches the renderer; `forward` adds the field's reconstruction loss when the
+config has `use_neural_field` (False gives the PerAct baseline from the same code).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from gnfactor_ros.core.action_coding import ActionCoder, DiscreteAction
+from gnfactor_ros.model.batch import BatchKey, make_proprio, PolicyObservation
+from gnfactor_ros.model.config import GNFactorConfig
+from gnfactor_ros.model.field import NeuralFeatureField
+from gnfactor_ros.model.heads import QHeads, QOutput, top_voxels, translation_argmax
+from gnfactor_ros.model.losses import action_accuracy, action_loss, reconstruction_loss
+from gnfactor_ros.model.perceiver import PerceiverIO
+from gnfactor_ros.model.rays import Rays
+from gnfactor_ros.model.renderer import NeuralRenderer, RenderPasses
+from gnfactor_ros.model.unet3d import VoxelEncoder
+
+
+@dataclass(frozen=True)
+class PolicyOutput:
+    """One network pass: the Q values and the shared volume they came from."""
+
+    q: QOutput
+    volume: torch.Tensor                  # (B, C_v, N, N, N) the representation v
+
+
+@dataclass(frozen=True)
+class PredictedKeyframe:
+    """A decoded keyframe action in the robot base frame."""
+
+    position: np.ndarray                  # (3,) metres, the predicted voxel's centre
+    quaternion_xyzw: np.ndarray           # (4,) w >= 0
+    gripper_open: bool
+    ignore_collision: bool
+    discrete: DiscreteAction
+    step: int                             # the keyframe step this prediction belongs to
+    top_voxel_centres: np.ndarray         # (k, 3) centres of the best translation voxels
+    top_voxel_scores: np.ndarray          # (k,) their softmax probabilities
+
+
+class GNFactorPolicy(nn.Module):
+    """Encoder + Perceiver IO + Q heads, with the neural feature field for training."""
+
+    def __init__(self, config: GNFactorConfig) -> None:
+        super().__init__()
+        self.config = config
+        scene = config.scene
+        self.encoder = VoxelEncoder(config.encoder, in_channels=scene.grid_channels)
+        volume_channels = config.encoder.out_channels
+        self.perceiver = PerceiverIO(config.perceiver, volume_channels=volume_channels,
+                                     voxel_size=scene.voxel_size)
+        self.heads = QHeads(config.heads,
+                            in_channels=volume_channels + config.perceiver.out_channels)
+        self.renderer: NeuralRenderer | None = None
+        if config.use_neural_field:
+            field = NeuralFeatureField(config.field, volume_channels=volume_channels)
+            self.renderer = NeuralRenderer(field=field, config=config.render)
+        self.register_buffer('bounds_min', torch.tensor(scene.bounds_min, dtype=torch.float32))
+        self.register_buffer('bounds_max', torch.tensor(scene.bounds_max, dtype=torch.float32))
+        self.action_coder = ActionCoder(scene, rotation_bins=config.heads.rotation_bins)
+        self._step = 0
+
+    @property
+    def device(self) -> torch.device:
+        return self.bounds_min.device
+
+    def reset(self) -> None:
+        """Start a new episode: the proprioception time channel restarts at step 0."""
+        self._step = 0
+
+    def encode_and_act(self, grid: torch.Tensor, proprio: torch.Tensor,
+                       lang_tokens: torch.Tensor, lang_mask: torch.Tensor | None) -> PolicyOutput:
+        """grid (B, 10, N, N, N), proprio (B, 4), lang (B, L, D) -> Q values and the volume v."""
+        volume = self.encoder(grid)                                        # (B, C_v, N, N, N)
+        v_pt = self.perceiver(volume, proprio, lang_tokens, lang_mask)     # (B, C_pt, N, N, N)
+        q = self.heads(torch.cat([volume, v_pt], dim=1))                   # skip connection
+        return PolicyOutput(q=q, volume=volume)
+
+    def render(self, volume: torch.Tensor, batch: dict[str, torch.Tensor]) -> RenderPasses:
+        """Render the batch's target rays from the volume (training only)."""
+        if self.renderer is None:
+            raise RuntimeError('render() called on a policy built with use_neural_field=False')
+        rays = Rays(origins=batch[BatchKey.RAY_ORIGINS], directions=batch[BatchKey.RAY_DIRECTIONS],
+                    z_scale=torch.ones_like(batch[BatchKey.RAY_ORIGINS][..., 0]))
+        return self.renderer(volume, rays, self.bounds_min, self.bounds_max,
+                             sensor_depth=batch.get(BatchKey.RAY_DEPTH))
+
+    def forward(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
+        """Joint training loss and loggable floats (lerobot's policy contract)."""
+        missing = [k for k in (BatchKey.GRID, BatchKey.PROPRIO, BatchKey.LANG_TOKENS,
+                               *BatchKey.ACTION_KEYS) if k not in batch]
+        if self.renderer is not None:
+            missing += [k for k in BatchKey.RAY_KEYS if k not in batch]
+        if missing:
+            raise KeyError(f'training batch lacks {missing}; it has {sorted(batch)}')
+        out = self.encode_and_act(batch[BatchKey.GRID], batch[BatchKey.PROPRIO],
+                                  batch[BatchKey.LANG_TOKENS], batch.get(BatchKey.LANG_MASK))
+        targets = [batch[k] for k in BatchKey.ACTION_KEYS]
+        act = action_loss(out.q, *targets)
+        loss_cfg = self.config.loss
+        loss = loss_cfg.action_weight * act.total
+        logs = {'loss_translation': act.translation.item(), 'loss_rotation': act.rotation.item(),
+                'loss_gripper': act.gripper.item(), 'loss_collision': act.collision.item(),
+                'loss_action': act.total.item(), **action_accuracy(out.q, *targets)}
+        if self.renderer is not None:
+            passes = self.render(out.volume, batch)
+            recon = reconstruction_loss(passes, batch[BatchKey.RAY_RGB], batch[BatchKey.RAY_FEATURE])
+            recon_total = recon.total(loss_cfg.lambda_feat)
+            loss = loss + loss_cfg.lambda_recon * recon_total
+            logs.update({'loss_rgb': recon.rgb.item(), 'loss_feature': recon.feature.item(),
+                         'loss_recon': recon_total.item(), 'psnr': recon.psnr.item()})
+        logs['loss'] = loss.item()
+        return loss, logs
+
+    @torch.no_grad()
+    def select_action(self, obs: PolicyObservation, *, top_k: int = 10) -> PredictedKeyframe:
+        """Predict the next keyframe from one observation. Never renders."""
+        n = self.config.scene.voxel_size
+        if obs.grid.shape != (self.config.scene.grid_channels, n, n, n):
+            raise ValueError(f'observation grid shape {tuple(obs.grid.shape)}: expected '
+                             f'({self.config.scene.grid_channels}, {n}, {n}, {n})')
+        step = obs.step if obs.step is not None else self._step
+        proprio = make_proprio(obs.gripper_open, obs.finger_positions, step,
+                               self.config.episode_keyframes)
+        out = self.encode_and_act(obs.grid[None].to(self.device), proprio[None].to(self.device),
+                                  obs.lang_tokens[None].to(self.device),
+                                  obs.lang_mask[None].to(self.device))
+        q = out.q
+        discrete = DiscreteAction(
+            translation_index=translation_argmax(q.translation)[0].cpu().numpy(),
+            rotation_index=q.rotation.argmax(dim=2)[0].cpu().numpy(),
+            gripper_open=int(q.gripper.argmax(dim=1)[0]),
+            ignore_collision=int(q.collision.argmax(dim=1)[0]))
+        action = self.action_coder.decode(discrete)
+        probabilities = torch.softmax(q.translation.reshape(1, -1), dim=1).reshape(q.translation.shape)
+        indices, scores = top_voxels(probabilities, top_k)
+        resolution = np.asarray(self.config.scene.resolution)
+        centres = np.asarray(self.config.scene.bounds_min) + resolution * (
+            indices[0].cpu().numpy() + 0.5)
+        self._step = step + 1
+        return PredictedKeyframe(position=action.position, quaternion_xyzw=action.quaternion_xyzw,
+                                 gripper_open=action.gripper_open,
+                                 ignore_collision=action.ignore_collision, discrete=discrete,
+                                 step=step, top_voxel_centres=centres,
+                                 top_voxel_scores=scores[0].cpu().numpy())
