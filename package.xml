@@ -30,6 +30,7 @@
   <!-- torch==2.13.0, pin (Pinocchio), ruckig, mcap, rosbags -->
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-scipy</test_depend>
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>
 

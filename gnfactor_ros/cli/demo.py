@@ -64,14 +64,17 @@ def _save_figure(path: Path, frame, grid: torch.Tensor, prediction, scene) -> No
     axes[0].set_title('front camera RGB')
     axes[1].imshow(np.where(frame.depth > 0, frame.depth, np.nan), cmap='viridis')
     axes[1].set_title('depth (m), white = no return')
-    top = occupancy.any(axis=2).T                                        # (Y, X) top view
+    # Height map: the top occupied voxel of every (x, y) column, in metres; NaN = empty column.
+    z_index = occupancy.shape[2] - 1 - np.argmax(occupancy[:, :, ::-1], axis=2)   # (X, Y)
+    z_top = scene.bounds_min[2] + (z_index + 0.5) * scene.resolution[2]
+    height = np.where(occupancy.any(axis=2), z_top, np.nan).T                      # (Y, X)
     extent = (scene.bounds_min[0], scene.bounds_max[0], scene.bounds_min[1], scene.bounds_max[1])
-    axes[2].imshow(top, origin='lower', extent=extent, cmap='Greys')
+    image = axes[2].imshow(height, origin='lower', extent=extent, cmap='viridis')
+    fig.colorbar(image, ax=axes[2], label='top of occupied voxels z (m)')
     centres = prediction.top_voxel_centres
-    axes[2].scatter(centres[:, 0], centres[:, 1], c=prediction.top_voxel_scores, cmap='autumn',
-                    s=30, label='best voxels')
+    axes[2].scatter(centres[:, 0], centres[:, 1], c='orange', s=25, label='best voxels')
     axes[2].scatter(*prediction.position[:2], marker='*', s=200, c='red', label='keyframe')
-    axes[2].set_title('voxel occupancy, top view (x, y in m)')
+    axes[2].set_title('voxel grid seen from above (x, y in m)')
     axes[2].legend(loc='lower right', fontsize=8)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -49,9 +49,11 @@ def look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
 
 
 def pinhole_intrinsics(width: int, height: int, horizontal_fov_deg: float) -> np.ndarray:
-    """(3, 3) intrinsics with square pixels and the principal point at the image centre."""
+    """(3, 3) intrinsics, square pixels, principal point at the image centre (OpenCV / ROS:
+    integer pixel coordinates are pixel centres, so the centre is (W - 1) / 2)."""
     focal = 0.5 * width / np.tan(np.radians(horizontal_fov_deg) / 2)
-    return np.array([[focal, 0.0, width / 2], [0.0, focal, height / 2], [0.0, 0.0, 1.0]])
+    return np.array([[focal, 0.0, (width - 1) / 2], [0.0, focal, (height - 1) / 2],
+                     [0.0, 0.0, 1.0]])
 
 
 def default_boxes(seed: int = 0) -> tuple[Box, ...]:
@@ -88,7 +90,7 @@ def render_tabletop(width: int = 128, height: int = 128, *, seed: int = 0,
         raise ValueError(f'image size {width}x{height}: expected positive width and height')
     intrinsics = pinhole_intrinsics(width, height, horizontal_fov_deg)
     camera_to_base = look_at(np.asarray(eye, float), np.asarray(target, float))
-    u, v = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
+    u, v = np.meshgrid(np.arange(width, dtype=float), np.arange(height, dtype=float))
     pixels = np.stack([u, v, np.ones_like(u)], axis=-1).reshape(-1, 3)      # (P, 3)
     dirs_camera = pixels @ np.linalg.inv(intrinsics).T                      # z = 1
     dirs_base = dirs_camera @ camera_to_base[:3, :3].T

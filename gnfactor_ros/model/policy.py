@@ -141,14 +141,14 @@ class GNFactorPolicy(nn.Module):
             gripper_open=int(q.gripper.argmax(dim=1)[0]),
             ignore_collision=int(q.collision.argmax(dim=1)[0]))
         action = self.action_coder.decode(discrete)
-        probabilities = torch.softmax(q.translation.reshape(1, -1), dim=1).reshape(q.translation.shape)
-        indices, scores = top_voxels(probabilities, top_k)
+        probabilities = torch.softmax(q.translation.flatten(1), dim=1)      # (1, N^3)
+        best = top_voxels(probabilities.reshape(q.translation.shape), top_k)
         resolution = np.asarray(self.config.scene.resolution)
         centres = np.asarray(self.config.scene.bounds_min) + resolution * (
-            indices[0].cpu().numpy() + 0.5)
+            best.indices[0].cpu().numpy() + 0.5)                         # (k, 3)
         self._step = step + 1
         return PredictedKeyframe(position=action.position, quaternion_xyzw=action.quaternion_xyzw,
                                  gripper_open=action.gripper_open,
                                  ignore_collision=action.ignore_collision, discrete=discrete,
                                  step=step, top_voxel_centres=centres,
-                                 top_voxel_scores=scores[0].cpu().numpy())
+                                 top_voxel_scores=best.values[0].cpu().numpy())

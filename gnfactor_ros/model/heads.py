@@ -1,0 +1,135 @@
+"""The four Q heads of PerAct / GNFactor on the fused volume (v, v_PT).
+
+u = ReLU(Conv3d k3 (v, v_PT) -> C/2) is PerAct's `final` block (paper: 256 -> 128 channels).
+Q_trans = Conv3d k3 (u) -> 1 channel: one logit per voxel (B, X, Y, Z). Q_rot, Q_open and
+Q_collide share one MLP on [global max pool of u (B, C/2), 3D spatial softmax of u (B, 3 C/2)],
+Linear -> mlp_hidden -> ReLU -> Linear -> mlp_hidden -> ReLU -> Linear -> 3 R + 2 + 2 (PerAct's
+dense0, dense1 and rot_grip_collision_ff). PerAct also pools its 1x1-preprocessed input grid and
+the Perceiver's 20^3 output; here the heads only receive (v, v_PT) and pool u, which mixes both.
+
+The spatial softmax follows PerAct's SpatialSoftmax3D (fixed temperature 0.01, coordinates
+linspace(-1, 1, n) per axis) with one fix: PerAct builds its grids with np.meshgrid's default 'xy'
+indexing, which swaps the first two axes of the expected coordinate; ours reads x from axis 2,
+y from axis 3, z from axis 4 of (B, C, X, Y, Z).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+import torch.nn.functional as F
+
+from gnfactor_ros.model.config import HeadsConfig
+
+SPATIAL_SOFTMAX_TEMPERATURE = 0.01  # PerAct's constant: sharp enough to track a single peak
+GRIPPER_CLASSES = 2
+COLLISION_CLASSES = 2
+
+
+def _check_volume(name: str, volume: torch.Tensor, dims: int) -> None:
+    if volume.dim() != dims:
+        expected = '(B, C, X, Y, Z)' if dims == 5 else '(B, X, Y, Z)'
+        raise ValueError(f'{name} shape {tuple(volume.shape)}: expected {expected}')
+
+
+def spatial_softmax_3d(features: torch.Tensor,
+                       temperature: float = SPATIAL_SOFTMAX_TEMPERATURE) -> torch.Tensor:
+    """Return the softmax-weighted mean normalised (x, y, z) per channel: (B, C, ...) -> (B, 3 C).
+
+    Layout [c0 x, c0 y, c0 z, c1 x, ...] as PerAct's; voxel index i on an axis of n voxels has
+    coordinate -1 + 2 i / (n - 1) (-1 when n == 1).
+    """
+    _check_volume('spatial_softmax_3d features', features, 5)
+    if temperature <= 0:
+        raise ValueError(f'spatial_softmax_3d temperature={temperature}: expected > 0')
+    b, c, nx, ny, nz = features.shape
+    probs = F.softmax(features.flatten(2) / temperature, dim=-1)  # (B, C, X Y Z)
+    probs = probs.view(b, c, nx, ny, nz)                           # (B, C, X, Y, Z)
+
+    def expect(marginal: torch.Tensor) -> torch.Tensor:
+        n = marginal.shape[-1]
+        coords = torch.linspace(-1.0, 1.0, n, device=marginal.device, dtype=marginal.dtype)
+        return (marginal * coords).sum(-1)                         # (B, C)
+
+    # Marginalise before weighting: three small reductions instead of three (X, Y, Z) grids.
+    ex = expect(probs.sum(dim=(3, 4)))
+    ey = expect(probs.sum(dim=(2, 4)))
+    ez = expect(probs.sum(dim=(2, 3)))
+    return torch.stack([ex, ey, ez], dim=-1).reshape(b, 3 * c)     # (B, 3 C)
+
+
+@dataclass(frozen=True)
+class QOutput:
+    """Logits of the four Q heads."""
+
+    translation: torch.Tensor   # (B, X, Y, Z): one logit per voxel
+    rotation: torch.Tensor      # (B, 3, rotation_bins): Euler x, y, z bins
+    gripper: torch.Tensor       # (B, 2): closed / open
+    collision: torch.Tensor     # (B, 2): avoid / ignore collisions
+
+
+@dataclass(frozen=True)
+class TopVoxels:
+    """The k highest translation logits per batch element, best first."""
+
+    indices: torch.Tensor       # (B, k, 3) int64 voxel index (x, y, z)
+    values: torch.Tensor        # (B, k) logits
+
+
+class QHeads(nn.Module):
+    """Translation, rotation, gripper and collision Q heads on the fused volume (v, v_PT)."""
+
+    def __init__(self, config: HeadsConfig, *, in_channels: int) -> None:
+        super().__init__()
+        if in_channels < 2:
+            raise ValueError(f'QHeads in_channels={in_channels}: expected >= 2 (v and v_PT)')
+        self.config = config
+        self.in_channels = in_channels
+        fused = in_channels // 2
+        self.fuse = nn.Conv3d(in_channels, fused, kernel_size=3, padding=1)
+        self.translation = nn.Conv3d(fused, 1, kernel_size=3, padding=1)
+        hidden = config.mlp_hidden
+        self.num_logits = 3 * config.rotation_bins + GRIPPER_CLASSES + COLLISION_CLASSES
+        self.mlp = nn.Sequential(
+            nn.Linear(4 * fused, hidden), nn.ReLU(),
+            nn.Linear(hidden, hidden), nn.ReLU(),
+            nn.Linear(hidden, self.num_logits))
+
+    def forward(self, volume: torch.Tensor) -> QOutput:
+        """Map (v, v_PT) (B, C, X, Y, Z) to QOutput (translation (B, X, Y, Z), ...)."""
+        _check_volume('QHeads volume', volume, 5)
+        if volume.shape[1] != self.in_channels:
+            raise ValueError(f'QHeads volume channels {volume.shape[1]}: expected '
+                             f'in_channels={self.in_channels}')
+        b = volume.shape[0]
+        u = F.relu(self.fuse(volume))                                 # (B, C/2, X, Y, Z)
+        translation = self.translation(u).squeeze(1)                  # (B, X, Y, Z)
+        pooled = torch.cat([u.amax(dim=(2, 3, 4)), spatial_softmax_3d(u)], dim=1)  # (B, 2 C)
+        logits = self.mlp(pooled)                                     # (B, 3 R + 4)
+        bins = self.config.rotation_bins
+        rotation = logits[:, :3 * bins].reshape(b, 3, bins)           # (B, 3, R)
+        gripper = logits[:, 3 * bins:3 * bins + GRIPPER_CLASSES]      # (B, 2)
+        collision = logits[:, 3 * bins + GRIPPER_CLASSES:]            # (B, 2)
+        return QOutput(translation=translation, rotation=rotation, gripper=gripper,
+                       collision=collision)
+
+
+def translation_argmax(translation_logits: torch.Tensor) -> torch.Tensor:
+    """Return the voxel index (x, y, z) of the highest logit: (B, X, Y, Z) -> (B, 3) int64."""
+    return top_voxels(translation_logits, 1).indices[:, 0]           # (B, 3)
+
+
+def top_voxels(translation_logits: torch.Tensor, k: int) -> TopVoxels:
+    """Return the k best voxels: indices (B, k, 3) int64, (x, y, z) order, logits (B, k)."""
+    _check_volume('translation_logits', translation_logits, 4)
+    _, nx, ny, nz = translation_logits.shape
+    if not 1 <= k <= nx * ny * nz:
+        raise ValueError(f'top_voxels k={k}: expected 1 <= k <= {nx * ny * nz} voxels')
+    values, flat = translation_logits.flatten(1).topk(k, dim=1)     # (B, k) each
+    # Row-major unravel of the flat (X, Y, Z) index.
+    x = torch.div(flat, ny * nz, rounding_mode='floor')
+    y = torch.div(flat, nz, rounding_mode='floor') % ny
+    z = flat % nz
+    return TopVoxels(indices=torch.stack([x, y, z], dim=-1), values=values)  # (B, k, 3)

@@ -1,0 +1,121 @@
+"""The light 3D UNet voxel encoder: voxel grid (B, 10, N, N, N) -> volume v (B, 128, N, N, N).
+
+Follows the paper's pseudo-code (appendix "Voxel encoder") layer for layer, with the paper's layer
+names (conv8 and conv10 do not exist there either):
+
+    conv0 = conv0(x)                       # N^3 x c0
+    conv2 = conv2(conv1(conv0))            # ceil(N/2)^3 x c1      conv1: stride 2
+    conv4 = conv4(conv3(conv2))            # ceil(N/4)^3 x c2      conv3: stride 2
+    x = conv6(conv5(conv4))                # ceil(N/8)^3 x c3      conv5: stride 2
+    x = conv4 + conv7(x)                   # transposed conv up, exactly conv4's size
+    x = conv2 + conv9(x)
+    out = conv_out(conv0 + conv11(x))      # N^3 x out_channels
+
+Every block is Conv3d(k3, pad 1, no bias: BatchNorm follows) - BatchNorm3d - LeakyReLU(slope).
+A stride-2 k3 pad-1 conv maps n -> ceil(n / 2), so the way back is ambiguous (13 -> 25 or 26);
+the up blocks are ConvTranspose3d(k3, s2, pad 1) told the skip's exact size (`output_size`), which
+picks output_padding 0 or 1 per axis, so any N works (100 -> 50 -> 25 -> 13 -> 25 -> 50 -> 100,
+37 -> 19 -> 10 -> 5 -> 10 -> 19 -> 37).
+
+conv_out is a plain Conv3d(c0 -> out, k3, with bias) and NO BatchNorm or activation: v feeds both
+the trilinear field sampler and the Perceiver, and a final LeakyReLU would squash half of every
+channel for no reason (decided here; the paper does not say).
+
+Parameters at the paper config (channels 8/16/32/64, 10 input channels, 128 out): 320,816 = 0.32M,
+the paper's "0.3M" (the official code's encoder has about 0.58M). With a 1x1 conv_out it would be
+0.294M; the 3x3 output conv is kept because it gives the output layer spatial context at the full
+resolution, where the paper's blocks are all 3x3. CPU config (8/16/16/32 -> 32): 99,312.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from gnfactor_ros.model.config import EncoderConfig
+
+
+class ConvBlock3d(nn.Module):
+    """Conv3d(k3, pad 1) - BatchNorm3d - LeakyReLU; stride 2 halves each side (ceil)."""
+
+    def __init__(self, in_channels: int, out_channels: int, *, stride: int = 1,
+                 slope: float = 0.02) -> None:
+        super().__init__()
+        # No conv bias: the BatchNorm's shift makes it redundant.
+        self.conv = nn.Conv3d(in_channels, out_channels, kernel_size=3, stride=stride, padding=1,
+                              bias=False)
+        self.norm = nn.BatchNorm3d(out_channels)
+        self.act = nn.LeakyReLU(slope, inplace=True)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, C_in, X, Y, Z) -> (B, C_out, X', Y', Z')."""
+        return self.act(self.norm(self.conv(x)))
+
+
+class UpBlock3d(nn.Module):
+    """ConvTranspose3d(k3, s2, pad 1) - BatchNorm3d - LeakyReLU to an exact output size."""
+
+    def __init__(self, in_channels: int, out_channels: int, *, slope: float = 0.02) -> None:
+        super().__init__()
+        self.conv = nn.ConvTranspose3d(in_channels, out_channels, kernel_size=3, stride=2,
+                                       padding=1, bias=False)
+        self.norm = nn.BatchNorm3d(out_channels)
+        self.act = nn.LeakyReLU(slope, inplace=True)
+
+    def forward(self, x: torch.Tensor, size: torch.Size) -> torch.Tensor:
+        """(B, C_in, x, y, z) -> (B, C_out, *size): size = the skip's spatial size (3 ints).
+
+        The transposed conv gives 2 n - 1 + output_padding per axis; torch picks output_padding
+        from `output_size`, which must be 2 n - 1 (odd skip) or 2 n (even skip).
+        """
+        return self.act(self.norm(self.conv(x, output_size=list(size))))
+
+
+class VoxelEncoder(nn.Module):
+    """The 3D UNet of the paper appendix; see the module docstring for the layout and counts."""
+
+    def __init__(self, config: EncoderConfig, *, in_channels: int) -> None:
+        super().__init__()
+        if in_channels <= 0:
+            raise ValueError(f'VoxelEncoder in_channels={in_channels}: expected > 0')
+        c0, c1, c2, c3 = config.channels
+        s = config.leaky_relu_slope
+        self.in_channels = in_channels
+        self.out_channels = config.out_channels
+        self.conv0 = ConvBlock3d(in_channels, c0, slope=s)
+        self.conv1 = ConvBlock3d(c0, c1, stride=2, slope=s)
+        self.conv2 = ConvBlock3d(c1, c1, slope=s)
+        self.conv3 = ConvBlock3d(c1, c2, stride=2, slope=s)
+        self.conv4 = ConvBlock3d(c2, c2, slope=s)
+        self.conv5 = ConvBlock3d(c2, c3, stride=2, slope=s)
+        self.conv6 = ConvBlock3d(c3, c3, slope=s)
+        self.conv7 = UpBlock3d(c3, c2, slope=s)
+        self.conv9 = UpBlock3d(c2, c1, slope=s)
+        self.conv11 = UpBlock3d(c1, c0, slope=s)
+        self.conv_out = nn.Conv3d(c0, config.out_channels, kernel_size=3, padding=1)
+
+    def forward(self, grid: torch.Tensor) -> torch.Tensor:
+        """Encode a voxel grid: (B, C_in, X, Y, Z) -> (B, out_channels, X, Y, Z).
+
+        Works with contiguous and channels_last_3d inputs and weights alike (convert the module
+        with `.to(memory_format=torch.channels_last_3d)` for the faster CPU path).
+        """
+        if grid.dim() != 5:
+            raise ValueError(f'VoxelEncoder input shape {tuple(grid.shape)}: expected 5-D '
+                             '(B, C, X, Y, Z)')
+        if grid.shape[1] != self.in_channels:
+            raise ValueError(f'VoxelEncoder input has {grid.shape[1]} channels '
+                             f'(shape {tuple(grid.shape)}); expected {self.in_channels}')
+        conv0 = self.conv0(grid)                               # (B, c0, X, Y, Z)
+        conv2 = self.conv2(self.conv1(conv0))                  # (B, c1, X/2, Y/2, Z/2)
+        conv4 = self.conv4(self.conv3(conv2))                  # (B, c2, X/4, Y/4, Z/4)
+        x = self.conv6(self.conv5(conv4))                      # (B, c3, X/8, Y/8, Z/8)
+        x = conv4 + self.conv7(x, conv4.shape[2:])             # (B, c2, X/4, Y/4, Z/4)
+        x = conv2 + self.conv9(x, conv2.shape[2:])             # (B, c1, X/2, Y/2, Z/2)
+        x = conv0 + self.conv11(x, conv0.shape[2:])            # (B, c0, X, Y, Z)
+        return self.conv_out(x)                                # (B, out, X, Y, Z)
+
+
+def count_parameters(module: nn.Module) -> int:
+    """Count the trainable parameters (BatchNorm running statistics are buffers, not counted)."""
+    return sum(p.numel() for p in module.parameters() if p.requires_grad)

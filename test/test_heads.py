@@ -1,0 +1,111 @@
+"""Q heads, the 3D spatial softmax and the translation decoding helpers."""
+
+import dataclasses
+
+import pytest
+import torch
+
+from gnfactor_ros.model.config import HeadsConfig, load_config
+from gnfactor_ros.model.heads import (QHeads, QOutput, spatial_softmax_3d, top_voxels,
+                                      translation_argmax)
+
+CPU = load_config('cpu')
+
+
+def test_cpu_config_output_shapes():
+    torch.manual_seed(0)
+    channels = CPU.encoder.out_channels + CPU.perceiver.out_channels   # (v, v_PT) = 64
+    heads = QHeads(CPU.heads, in_channels=channels)
+    n = CPU.scene.voxel_size
+    out = heads(torch.randn(2, channels, n, n, n))
+    assert isinstance(out, QOutput)
+    assert out.translation.shape == (2, n, n, n)
+    assert out.rotation.shape == (2, 3, CPU.heads.rotation_bins)
+    assert out.gripper.shape == (2, 2) and out.collision.shape == (2, 2)
+    assert not torch.allclose(out.rotation[0], out.rotation[1])
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        out.gripper = out.collision
+
+
+def test_paper_heads_on_a_non_cubic_volume():
+    # Paper widths (256 -> 128 channels, 72 bins, 256 hidden) on a small non-cubic grid.
+    torch.manual_seed(0)
+    heads = QHeads(HeadsConfig(), in_channels=256)
+    out = heads(torch.randn(1, 256, 6, 7, 8))
+    assert out.translation.shape == (1, 6, 7, 8)
+    assert out.rotation.shape == (1, 3, 72)
+    assert heads.mlp[-1].out_features == 3 * 72 + 2 + 2
+
+
+def test_logit_split_follows_peract_layout():
+    torch.manual_seed(0)
+    heads = QHeads(HeadsConfig(rotation_bins=4, mlp_hidden=8), in_channels=4)
+    with torch.no_grad():
+        heads.mlp[-1].weight.zero_()
+        heads.mlp[-1].bias.copy_(torch.arange(3 * 4 + 4, dtype=torch.float32))
+    out = heads(torch.randn(1, 4, 3, 3, 3))
+    assert out.rotation[0].tolist() == [[0, 1, 2, 3], [4, 5, 6, 7], [8, 9, 10, 11]]
+    assert out.gripper[0].tolist() == [12, 13] and out.collision[0].tolist() == [14, 15]
+
+
+def test_spatial_softmax_of_one_hot_gives_the_voxel_coordinate():
+    shape = (5, 8, 11)
+    planted = [(2, 5, 7), (0, 7, 10), (4, 0, 3)]
+    volume = torch.zeros(1, len(planted), *shape)
+    for c, (i, j, k) in enumerate(planted):
+        volume[0, c, i, j, k] = 1.0
+    got = spatial_softmax_3d(volume).view(len(planted), 3)
+    want = torch.tensor([[-1 + 2 * i / (shape[0] - 1), -1 + 2 * j / (shape[1] - 1),
+                          -1 + 2 * k / (shape[2] - 1)] for i, j, k in planted])
+    torch.testing.assert_close(got, want, rtol=0, atol=1e-5)
+    # A flat volume has its expected coordinate at the centre.
+    flat = spatial_softmax_3d(torch.zeros(2, 3, 4, 5, 6))
+    assert flat.shape == (2, 9)
+    torch.testing.assert_close(flat, torch.zeros(2, 9), rtol=0, atol=1e-6)
+
+
+def test_translation_argmax_returns_the_planted_voxel_in_xyz_order():
+    logits = torch.randn(2, 5, 8, 11)
+    logits[0, 2, 5, 7] = 100.0
+    logits[1, 4, 0, 10] = 100.0
+    idx = translation_argmax(logits)
+    assert idx.dtype == torch.int64
+    assert idx.tolist() == [[2, 5, 7], [4, 0, 10]]
+
+
+def test_top_voxels_ranks_planted_maxima():
+    logits = torch.zeros(1, 5, 8, 11)
+    logits[0, 2, 5, 7], logits[0, 1, 1, 1], logits[0, 4, 7, 0] = 3.0, 2.0, 1.0
+    top = top_voxels(logits, 3)
+    assert top.indices.shape == (1, 3, 3) and top.values.shape == (1, 3)
+    assert top.indices[0].tolist() == [[2, 5, 7], [1, 1, 1], [4, 7, 0]]
+    assert top.values[0].tolist() == [3.0, 2.0, 1.0]
+
+
+def test_gradients_reach_the_input_volume():
+    torch.manual_seed(0)
+    heads = QHeads(HeadsConfig(rotation_bins=8, mlp_hidden=16), in_channels=6)
+    volume = torch.randn(2, 6, 4, 5, 6, requires_grad=True)
+    out = heads(volume)
+    (out.translation.sum() + out.rotation.sum() + out.gripper.sum()
+     + out.collision.sum()).backward()
+    assert volume.grad.abs().sum() > 0
+    assert heads.mlp[0].weight.grad.abs().sum() > 0
+
+
+def test_bad_inputs_raise_naming_the_value():
+    heads = QHeads(HeadsConfig(rotation_bins=8, mlp_hidden=16), in_channels=6)
+    with pytest.raises(ValueError, match='channels 4'):
+        heads(torch.randn(1, 4, 3, 3, 3))
+    with pytest.raises(ValueError, match=r'shape \(6, 3, 3, 3\)'):
+        heads(torch.randn(6, 3, 3, 3))
+    with pytest.raises(ValueError, match='in_channels=1'):
+        QHeads(HeadsConfig(), in_channels=1)
+    with pytest.raises(ValueError, match='k=0'):
+        top_voxels(torch.zeros(1, 2, 2, 2), 0)
+    with pytest.raises(ValueError, match='k=9'):
+        top_voxels(torch.zeros(1, 2, 2, 2), 9)
+    with pytest.raises(ValueError, match=r'translation_logits shape \(2, 2\)'):
+        translation_argmax(torch.zeros(2, 2))
+    with pytest.raises(ValueError, match='temperature=0'):
+        spatial_softmax_3d(torch.zeros(1, 1, 2, 2, 2), temperature=0)

@@ -1,0 +1,123 @@
+"""The wired GNFactor policy: shapes at both configs, gradients, the PerAct switch, no rendering."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from gnfactor_ros.model.batch import BatchKey, PolicyObservation, random_batch
+from gnfactor_ros.model.config import load_config
+from gnfactor_ros.model.policy import GNFactorPolicy
+
+CPU = torch.device('cpu')
+
+
+@pytest.fixture(scope='module')
+def cpu_config():
+    return load_config('cpu')
+
+
+def _observation(config, batch, index=0, step=0):
+    return PolicyObservation(grid=batch[BatchKey.GRID][index],
+                             lang_tokens=batch[BatchKey.LANG_TOKENS][index],
+                             lang_mask=batch[BatchKey.LANG_MASK][index],
+                             gripper_open=True, finger_positions=(0.04, 0.04), step=step)
+
+
+def test_cpu_forward_shapes_and_finite_loss(cpu_config):
+    torch.manual_seed(0)
+    policy = GNFactorPolicy(cpu_config)
+    batch = random_batch(cpu_config, 2, CPU)
+    out = policy.encode_and_act(batch[BatchKey.GRID], batch[BatchKey.PROPRIO],
+                                batch[BatchKey.LANG_TOKENS], batch[BatchKey.LANG_MASK])
+    n = cpu_config.scene.voxel_size
+    assert out.volume.shape == (2, cpu_config.encoder.out_channels, n, n, n)
+    assert out.q.translation.shape == (2, n, n, n)
+    assert out.q.rotation.shape == (2, 3, 72)
+    assert out.q.gripper.shape == (2, 2) and out.q.collision.shape == (2, 2)
+    loss, logs = policy(batch)
+    assert torch.isfinite(loss)
+    assert {'loss_action', 'loss_rgb', 'loss_feature', 'psnr', 'acc_translation'} <= set(logs)
+    # log(N^3) + 3 log(72) + 2 log(2) is the loss of a uniform guess; an untrained net is close.
+    uniform = np.log(n ** 3) + 3 * np.log(72) + 2 * np.log(2)
+    assert logs['loss_action'] == pytest.approx(uniform, rel=0.2)
+
+
+def test_paper_config_full_policy_forward_at_batch_1():
+    config = load_config('paper')
+    torch.manual_seed(0)
+    policy = GNFactorPolicy(config).eval()
+    batch = random_batch(config, 1, CPU, num_rays=4)
+    prediction = policy.select_action(_observation(config, batch))
+    assert prediction.discrete.translation_index.shape == (3,)
+    assert np.all((0 <= prediction.discrete.translation_index)
+                  & (prediction.discrete.translation_index < 100))
+    lo, hi = np.array(config.scene.bounds_min), np.array(config.scene.bounds_max)
+    assert np.all((lo <= prediction.position) & (prediction.position <= hi))
+    assert prediction.quaternion_xyzw.shape == (4,) and prediction.quaternion_xyzw[3] >= 0
+    assert np.linalg.norm(prediction.quaternion_xyzw) == pytest.approx(1.0, abs=1e-6)
+
+
+def _encoder_grad_norm(policy):
+    return sum(p.grad.abs().sum().item() for p in policy.encoder.parameters()
+               if p.grad is not None)
+
+
+def test_action_and_reconstruction_gradients_both_reach_the_encoder(cpu_config):
+    torch.manual_seed(0)
+    batch = random_batch(cpu_config, 2, CPU)
+    only_action = dataclasses.replace(
+        cpu_config, loss=dataclasses.replace(cpu_config.loss, lambda_recon=0.0))
+    only_recon = dataclasses.replace(
+        cpu_config, loss=dataclasses.replace(cpu_config.loss, action_weight=0.0))
+    for config in (only_action, only_recon):
+        torch.manual_seed(0)
+        policy = GNFactorPolicy(config)
+        loss, _ = policy(batch)
+        loss.backward()
+        assert _encoder_grad_norm(policy) > 0, config.loss
+        assert policy.encoder.training  # batch norm in training mode during forward()
+    # The reconstruction-only loss gives the perceiver nothing: the gradient path is the field.
+    assert all(p.grad is None or p.grad.abs().sum() == 0 for p in policy.perceiver.parameters())
+
+
+def test_neural_field_off_is_the_peract_baseline(cpu_config):
+    baseline_config = dataclasses.replace(cpu_config, use_neural_field=False)
+    torch.manual_seed(0)
+    baseline = GNFactorPolicy(baseline_config)
+    gnfactor = GNFactorPolicy(cpu_config)
+    assert baseline.renderer is None
+    n_base = sum(p.numel() for p in baseline.parameters())
+    n_full = sum(p.numel() for p in gnfactor.parameters())
+    assert n_full - n_base == sum(p.numel() for p in gnfactor.renderer.parameters()) > 0
+    batch = random_batch(cpu_config, 2, CPU)
+    for key in BatchKey.RAY_KEYS:
+        del batch[key]
+    loss, logs = baseline(batch)
+    assert torch.isfinite(loss) and 'loss_rgb' not in logs
+    with pytest.raises(KeyError, match='ray_origins'):
+        gnfactor(batch)
+
+
+def test_select_action_never_renders_and_counts_steps(cpu_config):
+    torch.manual_seed(0)
+    policy = GNFactorPolicy(cpu_config).eval()
+    calls = []
+    policy.renderer.register_forward_pre_hook(lambda *args: calls.append(1))
+    batch = random_batch(cpu_config, 1, CPU)
+    obs = dataclasses.replace(_observation(cpu_config, batch), step=None)
+    policy.reset()
+    steps = [policy.select_action(obs).step for _ in range(3)]
+    policy.reset()
+    assert steps == [0, 1, 2] and policy.select_action(obs).step == 0
+    assert calls == []
+
+
+def test_select_action_rejects_a_grid_of_the_wrong_size(cpu_config):
+    policy = GNFactorPolicy(cpu_config).eval()
+    batch = random_batch(cpu_config, 1, CPU)
+    obs = dataclasses.replace(_observation(cpu_config, batch),
+                              grid=torch.zeros(10, 100, 100, 100))
+    with pytest.raises(ValueError, match=r'\(10, 100, 100, 100\).*\(10, 40, 40, 40\)'):
+        policy.select_action(obs)

@@ -1,0 +1,182 @@
+"""The torch scatter-mean voxelizer against the loop reference and hand-computed cases."""
+
+import logging
+import warnings
+
+import numpy as np
+import pytest
+import torch
+
+from gnfactor_ros.core.scene import SceneConfig
+from gnfactor_ros.core.voxelizer import Voxelizer
+from gnfactor_ros.core.voxelizer_reference import reference_voxelize
+
+DEVICES = ['cpu'] + (['cuda'] if torch.cuda.is_available() else [])
+# Binary-exact bounds so hand-computed indices have no rounding: res = (0.25, 0.5, 1.0).
+SMALL = SceneConfig(voxel_size=4, bounds_min=(0.0, 0.0, 0.0), bounds_max=(1.0, 2.0, 4.0))
+
+
+def _random_cloud(scene, count, seed, margin=0.3):
+    rng = np.random.default_rng(seed)
+    lo, hi = np.array(scene.bounds_min), np.array(scene.bounds_max)
+    span = hi - lo
+    pts = rng.uniform(lo - margin * span, hi + margin * span, size=(count, 3))
+    colors = rng.integers(0, 256, size=(count, 3), dtype=np.uint8)
+    return pts.astype(np.float32), colors
+
+
+@pytest.mark.parametrize('order', ['peract', 'gnfactor'])
+@pytest.mark.parametrize('n, bounds_min, bounds_max', [
+    (4, (-0.3, -0.5, 0.6), (0.7, 0.5, 1.6)),
+    (7, (-0.3, -0.2, 0.0), (0.5, 0.9, 0.35)),
+    (16, (0.1, -1.0, -0.25), (0.6, 1.0, 0.5)),
+])
+def test_matches_reference(order, n, bounds_min, bounds_max):
+    scene = SceneConfig(voxel_size=n, bounds_min=bounds_min, bounds_max=bounds_max,
+                        channel_order=order)
+    pts, colors = _random_cloud(scene, 3000, seed=n)
+    result = Voxelizer(scene).voxelize(pts, colors)
+    expected = reference_voxelize(pts, colors, scene)
+    assert result.grid.shape == (10, n, n, n) and result.grid.dtype == torch.float32
+    np.testing.assert_allclose(result.grid.numpy(), expected, atol=1e-5)
+    lo, hi = np.array(bounds_min), np.array(bounds_max)
+    outside = ((pts < lo) | (pts >= hi)).any(axis=1)
+    assert 0 < result.num_out_of_bounds == int(outside.sum()) < 3000
+    assert result.num_points == 3000
+    assert result.num_occupied == int(expected[9].sum()) > 0
+
+
+def test_single_point_lands_in_the_hand_computed_voxel():
+    point = np.array([[0.3, 1.2, 3.5]])
+    # x: floor(0.3 / 0.25) = 1, y: floor(1.2 / 0.5) = 2, z: floor(3.5 / 1.0) = 3.
+    result = Voxelizer(SMALL).voxelize(point, np.array([[255, 0, 51]], dtype=np.uint8))
+    grid = result.grid
+    assert result.num_occupied == 1 and result.num_out_of_bounds == 0
+    assert torch.nonzero(grid[9]).tolist() == [[1, 2, 3]]
+    voxel = grid[:, 1, 2, 3].tolist()
+    np.testing.assert_allclose(voxel[0:3], [0.3, 1.2, 3.5], rtol=1e-6)
+    np.testing.assert_allclose(voxel[3:6], [1.0, -1.0, 51 / 255 * 2 - 1], rtol=1e-6)
+    np.testing.assert_allclose(voxel[6:10], [0.25, 0.5, 0.75, 1.0])
+    # Every other voxel is entirely zero.
+    grid[:, 1, 2, 3] = 0.0
+    assert not grid.any()
+
+
+def test_two_points_in_one_voxel_average():
+    points = np.array([[0.05, 0.1, 0.2], [0.15, 0.3, 0.6]])
+    colors = np.array([[255, 0, 0], [0, 0, 255]], dtype=np.uint8)
+    result = Voxelizer(SMALL).voxelize(points, colors)
+    assert result.num_occupied == 1 and result.num_points == 2
+    voxel = result.grid[:, 0, 0, 0].tolist()
+    np.testing.assert_allclose(voxel[0:3], [0.1, 0.2, 0.4], rtol=1e-6)
+    np.testing.assert_allclose(voxel[3:6], [0.0, -1.0, 0.0], atol=1e-6)
+    assert voxel[6:10] == [0.0, 0.0, 0.0, 1.0]
+
+
+def test_points_outside_the_bounds_are_counted_not_kept():
+    points = np.array([[-0.1, 1.0, 1.0],  # just below min x: the padding layer
+                       [100.0, -50.0, 9.0],  # far away: clamped into the padding layer
+                       [1.0, 1.0, 1.0],  # exactly on max x: padding layer too (PerAct)
+                       [0.0, 0.0, 0.0]])  # exactly on min: the first voxel
+    colors = np.full((4, 3), 128, dtype=np.uint8)
+    result = Voxelizer(SMALL).voxelize(points, colors)
+    assert result.num_out_of_bounds == 3 and result.num_occupied == 1
+    assert torch.nonzero(result.grid[9]).tolist() == [[0, 0, 0]]
+    assert result.grid[:3].abs().sum() == 0.0  # only the origin point contributes, and it is 0
+
+
+def test_gnfactor_order_puts_rgb_first():
+    scene = SceneConfig(voxel_size=4, bounds_min=(0.0, 0.0, 0.0), bounds_max=(1.0, 2.0, 4.0),
+                        channel_order='gnfactor')
+    point, color = np.array([[0.3, 1.2, 3.5]]), np.array([[255, 0, 51]], dtype=np.uint8)
+    peract = Voxelizer(SMALL).voxelize(point, color).grid
+    gnfactor = Voxelizer(scene).voxelize(point, color).grid
+    assert torch.equal(gnfactor[0:3], peract[3:6]) and torch.equal(gnfactor[3:6], peract[0:3])
+    assert torch.equal(gnfactor[6:], peract[6:])
+
+
+def test_empty_voxels_are_all_zero_including_index_channels():
+    scene = SceneConfig(voxel_size=7, bounds_min=(-0.3, -0.2, 0.0), bounds_max=(0.5, 0.9, 0.35))
+    pts, colors = _random_cloud(scene, 200, seed=1)
+    grid = Voxelizer(scene).voxelize(pts, colors).grid
+    empty = grid[9] == 0
+    assert empty.any() and not empty.all()
+    assert not grid[:, empty].any()
+    # Occupied voxels carry index / N along each axis of the (C, X, Y, Z) layout.
+    i, j, k = torch.nonzero(~empty)[0].tolist()
+    assert grid[6:9, i, j, k].tolist() == pytest.approx([i / 7, j / 7, k / 7])
+
+
+def test_official_bounds_at_100_cubed():
+    scene = SceneConfig()
+    result = Voxelizer(scene).voxelize(np.array([[0.205, 0.005, 1.105]]),
+                                       np.zeros((1, 3), dtype=np.uint8))
+    assert result.grid.shape == (10, 100, 100, 100)
+    assert torch.nonzero(result.grid[9]).tolist() == [[50, 50, 50]]
+
+
+def test_empty_cloud_gives_zero_grid_and_warns(caplog):
+    with caplog.at_level(logging.WARNING, logger='gnfactor_ros.core.voxelizer'):
+        result = Voxelizer(SMALL).voxelize(np.zeros((0, 3)), np.zeros((0, 3), dtype=np.uint8))
+    assert result.num_points == 0 and result.num_occupied == 0
+    assert result.grid.shape == (10, 4, 4, 4) and not result.grid.any()
+    assert 'empty' in caplog.text
+
+
+def test_torch_and_float_inputs_agree_with_numpy_uint8():
+    pts, colors = _random_cloud(SMALL, 500, seed=3)
+    vox = Voxelizer(SMALL)
+    base = vox.voxelize(pts, colors).grid
+    from_torch = vox.voxelize(torch.from_numpy(pts), torch.from_numpy(colors)).grid
+    assert torch.equal(base, from_torch)
+    # Float colours in [0, 1] mean c / 255 for the same image.
+    as_float = vox.voxelize(pts, colors.astype(np.float64) / 255.0).grid
+    torch.testing.assert_close(as_float, base, atol=1e-6, rtol=0.0)
+
+
+@pytest.mark.parametrize('device', DEVICES)
+def test_batch_equals_single_clouds(device):
+    vox = Voxelizer(SMALL, device=device)
+    clouds = [_random_cloud(SMALL, count, seed=count) for count in (300, 1, 50)]
+    clouds.insert(1, (np.zeros((0, 3)), np.zeros((0, 3), dtype=np.uint8)))
+    batch = vox.voxelize_batch(clouds)
+    assert batch.shape == (4, 10, 4, 4, 4) and batch.device.type == device
+    for b, (pts, colors) in enumerate(clouds):
+        torch.testing.assert_close(batch[b], vox.voxelize(pts, colors).grid, atol=1e-6,
+                                   rtol=0.0)
+    assert not batch[1].any() and batch[0].any()
+
+
+def test_bad_inputs_name_the_problem():
+    vox = Voxelizer(SMALL)
+    colors = np.zeros((5, 3), dtype=np.uint8)
+    with pytest.raises(ValueError, match=r'points shape \(5, 2\)'):
+        vox.voxelize(np.zeros((5, 2)), colors)
+    with pytest.raises(ValueError, match=r'colors shape \(4, 3\).*points shape \(5, 3\)'):
+        vox.voxelize(np.zeros((5, 3)), colors[:4])
+    bad = np.zeros((5, 3))
+    bad[3, 1] = np.nan
+    bad[4, 0] = -np.inf
+    with pytest.raises(ValueError, match='2 point.*first at index 3'):
+        vox.voxelize(bad, colors)
+    too_bright = np.zeros((5, 3))
+    too_bright[2, 2] = 2.0
+    with pytest.raises(ValueError, match=r'float colors span \[0.0, 2.0\]'):
+        vox.voxelize(np.zeros((5, 3)), too_bright)
+    with pytest.raises(ValueError, match='colors dtype torch.int32'):
+        vox.voxelize(np.zeros((5, 3)), np.zeros((5, 3), dtype=np.int32))
+    with pytest.raises(ValueError, match='0 clouds'):
+        vox.voxelize_batch([])
+    with pytest.raises(ValueError, match=r'cloud 1: points shape \(2,\)'):
+        vox.voxelize_batch([(np.zeros((5, 3)), colors), (np.zeros(2), colors)])
+
+
+def test_read_only_arrays_are_accepted_without_warnings():
+    pts, colors = _random_cloud(SMALL, 50, seed=7)
+    expected = Voxelizer(SMALL).voxelize(pts, colors).grid
+    pts.flags.writeable = False  # as np.frombuffer over a ROS message gives
+    colors.flags.writeable = False
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        grid = Voxelizer(SMALL).voxelize(pts, colors).grid
+    assert torch.equal(grid, expected)
