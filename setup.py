@@ -9,7 +9,8 @@ PACKAGE = 'gnfactor_ros'
 
 def data_folder(folder: str) -> tuple[str, list[str]]:
     """Install a top-level data folder under share/<package>/<folder> (ament layout)."""
-    return (f'share/{PACKAGE}/{folder}', [p for p in glob(f'{folder}/*') if '.' in p.split('/')[-1]])
+    files = [path for path in glob(f'{folder}/*') if '.' in path.split('/')[-1]]
+    return (f'share/{PACKAGE}/{folder}', files)
 
 
 setup(

@@ -23,6 +23,7 @@ field:
   feature_dim: 384
   use_view_dirs: true
   density_activation: relu
+  language_dim: 0               # official: perceiver token_dim (language fed to the MLP)
 render:
   rays_per_step: 128
   num_coarse: 32
@@ -62,5 +63,7 @@ optim:
   weight_decay: 1.0e-6
   betas: [0.9, 0.999]
   eps: 1.0e-6
+  bias_correction: true         # official code: false (pytorch-lamb copy)
+  max_weight_norm: null         # official code: 10.0
   batch_size: 2
   iterations: 2000

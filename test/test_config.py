@@ -70,3 +70,8 @@ def test_voxel_size_must_divide_into_patches():
 def test_missing_config_lists_the_available_ones():
     with pytest.raises(ConfigError, match=r"'nope' not found.*\['cpu', 'paper'\]"):
         load_config('nope')
+
+
+def test_language_conditioned_field_width_must_match_the_tokens():
+    with pytest.raises(ConfigError, match=r'field.language_dim=100: expected 0 .*token_dim=256'):
+        config_from_dict({'field': {'language_dim': 100}})

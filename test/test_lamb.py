@@ -163,3 +163,17 @@ def test_state_dict_round_trip():
 def test_bad_hyperparameters_raise_naming_the_value(kwargs, word):
     with pytest.raises(ValueError, match=word):
         Lamb([torch.nn.Parameter(torch.ones(1))], **kwargs)
+
+
+def test_build_optimizer_follows_the_config_variant():
+    from gnfactor_ros.model.config import config_from_dict, load_config
+    from gnfactor_ros.model.lamb import build_optimizer
+    paper = load_config('paper').optim
+    official = config_from_dict({'optim': {'bias_correction': False,
+                                           'max_weight_norm': 10.0}}).optim
+    w = torch.nn.Parameter(torch.ones(3))
+    group = build_optimizer([w], paper).param_groups[0]
+    assert (group['lr'], group['weight_decay'], group['bias_correction']) == (5e-4, 1e-6, True)
+    assert group['max_weight_norm'] is None
+    group = build_optimizer([w], official).param_groups[0]
+    assert group['bias_correction'] is False and group['max_weight_norm'] == 10.0

@@ -1,4 +1,4 @@
-"""The wired GNFactor policy: shapes at both configs, gradients, the PerAct switch, no rendering."""
+"""The wired GNFactor policy: shapes at both configs, gradients, the PerAct switch, no render."""
 
 import dataclasses
 
@@ -121,3 +121,30 @@ def test_select_action_rejects_a_grid_of_the_wrong_size(cpu_config):
                               grid=torch.zeros(10, 100, 100, 100))
     with pytest.raises(ValueError, match=r'\(10, 100, 100, 100\).*\(10, 40, 40, 40\)'):
         policy.select_action(obs)
+
+
+def test_official_language_conditioned_field_is_reachable_by_config(cpu_config):
+    config = dataclasses.replace(cpu_config, field=dataclasses.replace(
+        cpu_config.field, language_dim=cpu_config.perceiver.token_dim))
+    torch.manual_seed(0)
+    policy = GNFactorPolicy(config)
+    assert policy.renderer.field.in_dim == \
+        GNFactorPolicy(cpu_config).renderer.field.in_dim + config.perceiver.token_dim
+    batch = random_batch(config, 2, CPU)
+    out = policy.encode_and_act(batch[BatchKey.GRID], batch[BatchKey.PROPRIO],
+                                batch[BatchKey.LANG_TOKENS], batch[BatchKey.LANG_MASK])
+    before = policy.render(out.volume, batch).coarse.rgb
+    # Only masked-in tokens count: changing a padded token leaves the rendering unchanged,
+    # changing a real one changes it.
+    padded = dict(batch)
+    padded[BatchKey.LANG_TOKENS] = batch[BatchKey.LANG_TOKENS].clone()
+    padded[BatchKey.LANG_TOKENS][:, -1] += 5.0
+    real = dict(batch)
+    real[BatchKey.LANG_TOKENS] = batch[BatchKey.LANG_TOKENS].clone()
+    real[BatchKey.LANG_TOKENS][:, 0] += 5.0
+    policy.eval()
+    with torch.no_grad():
+        base = policy.render(out.volume, batch).coarse.rgb
+        assert torch.equal(policy.render(out.volume, padded).coarse.rgb, base)
+        assert not torch.allclose(policy.render(out.volume, real).coarse.rgb, base)
+    assert before.shape == (2, config.render.rays_per_step, 3)

@@ -208,7 +208,8 @@ class SlabField(nn.Module):
         self.sigma, self.a, self.b = sigma, a, b
         self.gain = nn.Parameter(torch.ones(()))             # so the module has a parameter
 
-    def forward(self, points, view_dirs, volume, bounds_min, bounds_max) -> FieldOutput:
+    def forward(self, points, view_dirs, volume, bounds_min, bounds_max, *,
+                language=None) -> FieldOutput:
         x = points[..., 0]
         inside = (x >= self.a) & (x <= self.b)
         density = torch.where(inside, torch.full_like(x, self.sigma), torch.zeros_like(x))

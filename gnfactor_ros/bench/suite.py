@@ -24,7 +24,7 @@ from gnfactor_ros.core.voxelizer_reference import reference_voxelize
 from gnfactor_ros.model.attention import Attention
 from gnfactor_ros.model.batch import BatchKey, random_batch
 from gnfactor_ros.model.config import GNFactorConfig, load_config
-from gnfactor_ros.model.lamb import Lamb
+from gnfactor_ros.model.lamb import build_optimizer
 from gnfactor_ros.model.policy import GNFactorPolicy
 
 LOG = logging.getLogger(__name__)
@@ -116,14 +116,16 @@ def bench_policy(settings: BenchSettings) -> list[Row]:
                   batch[BatchKey.LANG_MASK])
         with torch.no_grad():
             forward = measure(lambda: policy.encode_and_act(*inputs), repeats=settings.repeats)
-            counter = FlopCounterMode(display=False)
-            with counter:
-                policy.encode_and_act(*inputs)
+        # FlopCounterMode's module tracker needs autograd on; the pass is forward-only anyway.
+        counter = FlopCounterMode(display=False)
+        with counter:
+            policy.encode_and_act(*inputs)
         gflops = counter.get_total_flops() / forward.median_s / 1e9
         rows.append(Row('policy forward', f'{name} (batch 1, no grad)', forward,
-                        f'matmul {matmul_gflops:.0f} GFLOP/s', matmul,
-                        f'{counter.get_total_flops() / 1e9:.1f} GFLOP -> {gflops:.1f} GFLOP/s = '
-                        f'{gflops / matmul_gflops:.0%} of matmul'))
+                        f'matmul at {matmul_gflops:.0f} GFLOP/s', matmul,
+                        f'{counter.get_total_flops() / 1e9:.1f} GFLOP at {gflops:.1f} GFLOP/s; '
+                        'ratio = achieved / matmul GFLOP/s',
+                        ratio_override=gflops / matmul_gflops))
     return rows
 
 
@@ -136,8 +138,7 @@ def bench_training_step(settings: BenchSettings) -> list[Row]:
             variant = dataclasses.replace(config, use_neural_field=with_field)
             policy, batch = _policy_and_batch(variant, settings, config.optim.batch_size)
             policy.train()
-            optimizer = Lamb(policy.parameters(), lr=config.optim.lr,
-                             weight_decay=config.optim.weight_decay)
+            optimizer = build_optimizer(policy.parameters(), config.optim)
 
             def step() -> None:
                 optimizer.zero_grad(set_to_none=True)

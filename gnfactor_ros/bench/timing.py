@@ -47,19 +47,22 @@ class Row:
     reference_name: str
     reference: Timing | None
     note: str = ''
+    ratio_override: float | None = None   # for rows whose ratio is not a speed-up (see note)
 
     @property
-    def speedup(self) -> float | None:
-        """How many times faster the case is than its reference (> 1 = faster)."""
+    def ratio(self) -> float | None:
+        """Speed-up over the reference (> 1 = faster), unless the row sets its own ratio."""
+        if self.ratio_override is not None:
+            return self.ratio_override
         return None if self.reference is None else self.reference.median_s / self.value.median_s
 
 
 def markdown_table(rows: list[Row]) -> str:
-    lines = ['| group | case | median (ms) | reference | ref median (ms) | speed-up | note |',
+    lines = ['| group | case | median (ms) | reference | ref median (ms) | ratio | note |',
              '|---|---|---:|---|---:|---:|---|']
     for row in rows:
         ref = f'{row.reference.median_s * 1e3:.1f}' if row.reference else '-'
-        speedup = f'{row.speedup:.2f}x' if row.speedup is not None else '-'
+        speedup = f'{row.ratio:.2f}x' if row.ratio is not None else '-'
         lines.append(f'| {row.group} | {row.case} | {row.value.median_s * 1e3:.1f} | '
                      f'{row.reference_name} | {ref} | {speedup} | {row.note} |')
     return '\n'.join(lines)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 from pathlib import Path
 
@@ -29,11 +30,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.repeats < 1:
         raise ValueError(f'--repeats {args.repeats}: expected >= 1')
-    settings = BenchSettings(configs=tuple(args.configs), repeats=1 if args.quick else args.repeats,
+    settings = BenchSettings(configs=tuple(args.configs),
+                             repeats=1 if args.quick else args.repeats,
                              slow_repeats=1 if args.quick else min(3, args.repeats),
                              quick=args.quick, device=args.device)
     rows = run_suite(settings, tuple(args.only))
-    header = (f'gnfactor bench on {platform.machine()} {platform.processor() or ""}, '
+    header = (f'gnfactor bench on {platform.machine()}, {os.cpu_count()} cores, '
               f'torch {torch.__version__}, {torch.get_num_threads()} threads, '
               f'device {settings.device}; medians of {settings.repeats} runs')
     table = markdown_table(rows)

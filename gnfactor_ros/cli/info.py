@@ -58,10 +58,11 @@ def module_table(config: GNFactorConfig, *, forward: bool,
         modules['neural feature field'] = policy.renderer
     shapes: dict[str, tuple[str, str]] = {}
     if forward:
-        hooks = [m.register_forward_hook(
-            lambda mod, args, out, name=name: shapes.__setitem__(name, (_describe(args),
-                                                                        _describe(out))))
-            for name, m in modules.items()]
+        def recorder(name: str):
+            def hook(module: nn.Module, args: tuple, output: object) -> None:
+                shapes[name] = (_describe(args), _describe(output))
+            return hook
+        hooks = [m.register_forward_hook(recorder(name)) for name, m in modules.items()]
         batch = random_batch(config, 1, device, num_rays=min(64, config.render.rays_per_step))
         with torch.no_grad():
             out = policy.encode_and_act(batch[BatchKey.GRID], batch[BatchKey.PROPRIO],

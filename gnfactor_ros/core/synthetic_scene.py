@@ -1,4 +1,4 @@
-"""A generated tabletop RGB-D frame: the input of the main job and the benchmarks before bags exist.
+"""A generated tabletop RGB-D frame: the main job's and the benchmarks' input until bags exist.
 
 A table plane with coloured boxes, ray-cast exactly (no rasterization error) from a pinhole camera
 in the OpenCV optical convention. Pixels that see nothing get depth 0, as a RealSense reports no

@@ -44,6 +44,9 @@ class FieldConfig:
     feature_dim: int = 512           # teacher feature channels (Stable Diffusion: 512)
     use_view_dirs: bool = True
     density_activation: str = 'relu'  # or 'softplus'
+    # 0 = paper (no language in the field). The official code also feeds language to the MLP:
+    # > 0 concatenates the instruction's pooled, projected tokens (width perceiver.token_dim).
+    language_dim: int = 0
 
     def __post_init__(self) -> None:
         _require(self.pe_frequencies >= 0, f'field.pe_frequencies={self.pe_frequencies}: >= 0')
@@ -52,6 +55,7 @@ class FieldConfig:
                  f'feature_dim={self.feature_dim}: expected positive')
         _require(self.density_activation in ('relu', 'softplus'),
                  f"field.density_activation={self.density_activation!r}: 'relu' or 'softplus'")
+        _require(self.language_dim >= 0, f'field.language_dim={self.language_dim}: >= 0')
 
 
 @dataclass(frozen=True)
@@ -161,11 +165,17 @@ class OptimConfig:
     weight_decay: float = 1e-6
     betas: tuple[float, float] = (0.9, 0.999)
     eps: float = 1e-6
+    # Paper LAMB (Algorithm 2) by default; the official code's pytorch-lamb copy has no bias
+    # correction and clamps ||w|| to 10: bias_correction=False, max_weight_norm=10.0.
+    bias_correction: bool = True
+    max_weight_norm: float | None = None
     batch_size: int = 2
     iterations: int = 100_000
 
     def __post_init__(self) -> None:
         _require(self.lr > 0, f'optim.lr={self.lr}: expected > 0')
+        _require(self.max_weight_norm is None or self.max_weight_norm > 0,
+                 f'optim.max_weight_norm={self.max_weight_norm}: expected null or > 0')
         _require(all(0.0 <= b < 1.0 for b in self.betas), f'optim.betas={self.betas}: in [0, 1)')
         _require(self.batch_size > 0 and self.iterations > 0,
                  f'optim batch_size={self.batch_size}, iterations={self.iterations}: > 0')
@@ -194,6 +204,10 @@ class GNFactorConfig:
         _require(n % p == 0, f'scene.voxel_size={n} is not divisible by perceiver.patch_size={p}')
         _require(self.episode_keyframes >= 2,
                  f'episode_keyframes={self.episode_keyframes}: expected >= 2')
+        language = self.field.language_dim
+        _require(language in (0, self.perceiver.token_dim),
+                 f'field.language_dim={language}: expected 0 (paper) or perceiver.token_dim='
+                 f'{self.perceiver.token_dim} (the pooled projected instruction tokens)')
 
     @property
     def patch_grid(self) -> int:

@@ -144,7 +144,7 @@ class NeuralFeatureField(nn.Module):
         self.volume_channels = volume_channels
         self.encoding = PositionalEncoding(config.pe_frequencies, config.pe_freq_factor)
         self.in_dim = (3 + self.encoding.out_dim(3) + (3 if config.use_view_dirs else 0)
-                       + volume_channels)
+                       + volume_channels + config.language_dim)
         self.lin_in = nn.Linear(self.in_dim, config.hidden_dim)
         self.blocks = nn.ModuleList(ResnetFCBlock(config.hidden_dim)
                                     for _ in range(config.num_blocks))
@@ -155,12 +155,14 @@ class NeuralFeatureField(nn.Module):
             nn.init.zeros_(layer.bias)
 
     def forward(self, points: torch.Tensor, view_dirs: torch.Tensor | None, volume: torch.Tensor,
-                bounds_min: Bounds, bounds_max: Bounds) -> FieldOutput:
+                bounds_min: Bounds, bounds_max: Bounds, *,
+                language: torch.Tensor | None = None) -> FieldOutput:
         """Evaluate the field at points (B, R, S, 3) seen along view_dirs (B, R, 3).
 
         view_dirs are normalized here (any non-zero length works); they may be None only when
-        the config has use_view_dirs false. Returns rgb (B, R, S, 3), density (B, R, S) and
-        feature (B, R, S, F).
+        the config has use_view_dirs false. language (B, language_dim) is required exactly when
+        config.language_dim > 0 (the official code's language-conditioned field). Returns rgb
+        (B, R, S, 3), density (B, R, S) and feature (B, R, S, F).
         """
         if points.dim() != 4 or points.shape[-1] != 3:
             raise ValueError(f'points shape {tuple(points.shape)}: expected (B, R, S, 3)')
@@ -177,6 +179,15 @@ class NeuralFeatureField(nn.Module):
             dirs = F.normalize(view_dirs, dim=-1).unsqueeze(2)             # (B, R, 1, 3)
             parts.append(dirs.expand_as(points))                           # (B, R, S, 3)
         parts.append(sample_volume(volume, points, bounds_min, bounds_max).to(points.dtype))
+        width = self.config.language_dim
+        if width > 0:
+            if language is None or language.shape != (points.shape[0], width):
+                got = None if language is None else tuple(language.shape)
+                raise ValueError(f'field language {got}: expected ({points.shape[0]}, {width}) '
+                                 '(field.language_dim > 0)')
+            parts.append(language[:, None, None, :].expand(*points.shape[:3], width))
+        elif language is not None:
+            raise ValueError('field got a language embedding but field.language_dim is 0')
         x = self.lin_in(torch.cat(parts, dim=-1))                          # (B, R, S, hidden)
         for block in self.blocks:
             x = block(x)                                                   # (B, R, S, hidden)

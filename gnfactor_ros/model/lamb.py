@@ -24,6 +24,8 @@ from typing import Callable, Iterable
 import torch
 from torch.optim import Optimizer
 
+from gnfactor_ros.model.config import OptimConfig
+
 
 class Lamb(Optimizer):
     """Layer-wise adaptive moments optimizer (LAMB) with a per-tensor trust ratio."""
@@ -90,3 +92,10 @@ class Lamb(Optimizer):
                                     torch.ones_like(w_norm))
                 p.add_(r * trust, alpha=-group['lr'])
         return loss
+
+
+def build_optimizer(parameters: Iterable[torch.Tensor], config: OptimConfig) -> Lamb:
+    """The training optimizer exactly as the config says (paper LAMB or the official variant)."""
+    return Lamb(parameters, lr=config.lr, betas=config.betas, eps=config.eps,
+                weight_decay=config.weight_decay, bias_correction=config.bias_correction,
+                max_weight_norm=config.max_weight_norm)

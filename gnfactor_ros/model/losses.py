@@ -75,19 +75,19 @@ def reconstruction_loss(passes: RenderPasses, rgb: torch.Tensor,
                         feature: torch.Tensor) -> ReconstructionLoss:
     """MSE of rendered colour (B, R, 3) and teacher features (B, R, F), coarse + fine."""
     rgb_loss, feature_loss = _pass_losses(passes.coarse, rgb, feature)
-    last = passes.coarse
     if passes.fine is not None:
         fine_rgb, fine_feature = _pass_losses(passes.fine, rgb, feature)
-        rgb_loss, feature_loss, last = rgb_loss + fine_rgb, feature_loss + fine_feature, passes.fine
+        rgb_loss, feature_loss = rgb_loss + fine_rgb, feature_loss + fine_feature
     with torch.no_grad():
-        mse = F.mse_loss(last.rgb.clamp(0, 1), rgb)
+        mse = F.mse_loss(passes.final.rgb.clamp(0, 1), rgb)
         psnr = -10.0 * torch.log10(mse.clamp_min(1e-10))
     return ReconstructionLoss(rgb=rgb_loss, feature=feature_loss, psnr=psnr)
 
 
 @torch.no_grad()
 def action_accuracy(q: QOutput, translation_index: torch.Tensor, rotation_index: torch.Tensor,
-                    gripper_open: torch.Tensor, ignore_collision: torch.Tensor) -> dict[str, float]:
+                    gripper_open: torch.Tensor,
+                    ignore_collision: torch.Tensor) -> dict[str, float]:
     """Fraction of the batch whose argmax matches the target, per head."""
     batch = q.translation.shape[0]
     ny, nz = q.translation.shape[2:]

@@ -85,14 +85,29 @@ class GNFactorPolicy(nn.Module):
         q = self.heads(torch.cat([volume, v_pt], dim=1))                   # skip connection
         return PolicyOutput(q=q, volume=volume)
 
+    def field_language(self, lang_tokens: torch.Tensor,
+                       lang_mask: torch.Tensor | None) -> torch.Tensor | None:
+        """The official code's language input to the field, or None for the paper's field.
+
+        The Perceiver's projected instruction tokens, averaged over the real tokens. # (B, D)
+        """
+        if self.config.field.language_dim == 0:
+            return None
+        projected = self.perceiver.lang_proj(lang_tokens)                  # (B, L, D)
+        if lang_mask is None:
+            return projected.mean(dim=1)
+        weights = lang_mask.to(projected.dtype).unsqueeze(-1)              # (B, L, 1)
+        return (projected * weights).sum(dim=1) / weights.sum(dim=1).clamp_min(1.0)
+
     def render(self, volume: torch.Tensor, batch: dict[str, torch.Tensor]) -> RenderPasses:
         """Render the batch's target rays from the volume (training only)."""
         if self.renderer is None:
             raise RuntimeError('render() called on a policy built with use_neural_field=False')
         rays = Rays(origins=batch[BatchKey.RAY_ORIGINS], directions=batch[BatchKey.RAY_DIRECTIONS],
                     z_scale=torch.ones_like(batch[BatchKey.RAY_ORIGINS][..., 0]))
+        language = self.field_language(batch[BatchKey.LANG_TOKENS], batch.get(BatchKey.LANG_MASK))
         return self.renderer(volume, rays, self.bounds_min, self.bounds_max,
-                             sensor_depth=batch.get(BatchKey.RAY_DEPTH))
+                             sensor_depth=batch.get(BatchKey.RAY_DEPTH), language=language)
 
     def forward(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
         """Joint training loss and loggable floats (lerobot's policy contract)."""
@@ -113,7 +128,8 @@ class GNFactorPolicy(nn.Module):
                 'loss_action': act.total.item(), **action_accuracy(out.q, *targets)}
         if self.renderer is not None:
             passes = self.render(out.volume, batch)
-            recon = reconstruction_loss(passes, batch[BatchKey.RAY_RGB], batch[BatchKey.RAY_FEATURE])
+            recon = reconstruction_loss(passes, batch[BatchKey.RAY_RGB],
+                                        batch[BatchKey.RAY_FEATURE])
             recon_total = recon.total(loss_cfg.lambda_feat)
             loss = loss + loss_cfg.lambda_recon * recon_total
             logs.update({'loss_rgb': recon.rgb.item(), 'loss_feature': recon.feature.item(),

@@ -107,10 +107,11 @@ class NeuralRenderer(nn.Module):
         self.config = config
 
     def _render(self, volume: torch.Tensor, rays: Rays, t: torch.Tensor, bounds_min: Bounds,
-                bounds_max: Bounds) -> RenderOutput:
+                bounds_max: Bounds, language: torch.Tensor | None) -> RenderOutput:
         points = (rays.origins.unsqueeze(2)
                   + t.unsqueeze(-1) * rays.directions.unsqueeze(2))             # (B, R, S, 3)
-        out = self.field(points, rays.directions, volume, bounds_min, bounds_max)  # (B, R, S, .)
+        out = self.field(points, rays.directions, volume, bounds_min, bounds_max,
+                         language=language)                                     # (B, R, S, .)
         return composite(out.density, out.rgb, out.feature, t)
 
     def _guide(self, coarse: RenderOutput, sensor_depth: torch.Tensor | None) -> torch.Tensor:
@@ -131,11 +132,13 @@ class NeuralRenderer(nn.Module):
 
     def forward(self, volume: torch.Tensor, rays: Rays, bounds_min: Bounds, bounds_max: Bounds,
                 *, sensor_depth: torch.Tensor | None = None,
-                generator: torch.Generator | None = None) -> RenderPasses:
+                generator: torch.Generator | None = None,
+                language: torch.Tensor | None = None) -> RenderPasses:
         """Render rays (B, R) through volume (B, C, X, Y, Z) over the scene box.
 
         sensor_depth (B, R) is the ray distance t of the target view's depth (RayBatch.depth); it
-        is read only when config.depth_guide is 'sensor'. Samples are jittered only in training
+        is read only when config.depth_guide is 'sensor'. language (B, D) goes to a
+        language-conditioned field (field.language_dim > 0). Samples are jittered only in training
         mode with config.perturb; in eval mode every sampler is deterministic.
         """
         cfg = self.config
@@ -148,7 +151,7 @@ class NeuralRenderer(nn.Module):
         t_coarse = uniform_samples(cfg.near, cfg.far, cfg.num_coarse, (batch, num_rays),
                                    perturb=perturb, device=device, generator=generator,
                                    dtype=dtype)                                 # (B, R, Sc)
-        coarse = self._render(volume, rays, t_coarse, bounds_min, bounds_max)
+        coarse = self._render(volume, rays, t_coarse, bounds_min, bounds_max, language)
         if cfg.num_fine == 0:
             return RenderPasses(coarse=coarse, fine=None)
         samples = [t_coarse]
@@ -167,5 +170,5 @@ class NeuralRenderer(nn.Module):
                                            perturb=perturb, generator=generator)
             samples.append(extra)
         t_fine = merge_samples(*samples)                                        # (B, R, Sc+Sf)
-        fine = self._render(volume, rays, t_fine, bounds_min, bounds_max)
+        fine = self._render(volume, rays, t_fine, bounds_min, bounds_max, language)
         return RenderPasses(coarse=coarse, fine=fine)

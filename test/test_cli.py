@@ -1,0 +1,54 @@
+"""The `gnfactor` command: info, demo and bench run end to end; bad input is one clear line."""
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+from gnfactor_ros.cli.main import main
+from gnfactor_ros.model.config import load_config
+from gnfactor_ros.model.policy import GNFactorPolicy
+
+GNFACTOR = Path(sys.executable).with_name('gnfactor')
+
+
+def test_info_prints_every_module_with_its_parameter_count(capsys):
+    assert main(['info', '--config', 'cpu']) == 0
+    out = capsys.readouterr().out
+    policy = GNFactorPolicy(load_config('cpu'))
+    expected = {'encoder': policy.encoder, 'perceiver': policy.perceiver, 'heads': policy.heads,
+                'neural feature field': policy.renderer}
+    for name, module in expected.items():
+        count = sum(p.numel() for p in module.parameters())
+        assert re.search(rf'^{name}.*\s{count:,}\s', out, re.MULTILINE), (name, count, out)
+    assert '1x10x40x40x40 -> 1x32x40x40x40' in out
+    assert '589 Perceiver tokens' in out
+
+
+def test_demo_prints_a_keyframe_and_writes_the_figure(tmp_path, capsys):
+    assert main(['demo', '--width', '64', '--height', '48', '--out', str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert re.search(r'position \(m\)\s+\[[-\d. ]+\]', out)
+    assert re.search(r'policy select_action\s+[\d.]+ ms', out)
+    assert 'invalid depth pixels dropped' in out
+    figure = tmp_path / 'demo.png'
+    assert figure.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+
+
+def test_bench_quick_runs_every_group(tmp_path, capsys):
+    out_file = tmp_path / 'bench.md'
+    assert main(['bench', '--quick', '--configs', 'cpu', '--out', str(out_file)]) == 0
+    table = out_file.read_text()
+    for group in ('voxelizer', 'attention', 'policy forward', 'training step'):
+        assert f'| {group} |' in table, group
+    assert 'plain reference' in table and 'einsum attention' in table
+    assert re.search(r'\| [\d.]+x \|', table)
+
+
+def test_bad_config_is_one_clear_line_through_the_console_script():
+    env = dict(os.environ)
+    result = subprocess.run([str(GNFACTOR), 'info', '--config', 'nope'], capture_output=True,
+                            text=True, env=env, timeout=120)
+    assert result.returncode == 2
+    assert "'nope' not found" in result.stderr and 'Traceback' not in result.stderr

@@ -1,0 +1,89 @@
+"""A cpu-config GNFactor overfits a handful of real voxelized frames: the whole graph learns.
+
+Three generated tabletop frames go through deprojection and the voxelizer; each gets its own
+keyframe target and rays through its own pixels (RGB targets) with fixed random teacher
+features. With LAMB the four heads must all become correct and the RGB loss must fall. This is
+a capacity/wiring check, so the learning rate is 10x the paper's to keep it to about a minute.
+"""
+
+import dataclasses
+
+import numpy as np
+import torch
+
+from gnfactor_ros.core.action_coding import ActionCoder
+from gnfactor_ros.core.camera import CameraIntrinsics, deproject_depth
+from gnfactor_ros.core.synthetic_scene import render_tabletop
+from gnfactor_ros.core.voxelizer import Voxelizer
+from gnfactor_ros.model.batch import BatchKey, make_proprio
+from gnfactor_ros.model.config import load_config
+from gnfactor_ros.model.lamb import build_optimizer
+from gnfactor_ros.model.policy import GNFactorPolicy
+from gnfactor_ros.model.rays import sample_ray_batch
+
+NUM_SAMPLES = 3
+MAX_STEPS = 150
+
+
+def _real_batch(config):
+    voxelizer = Voxelizer(config.scene)
+    coder = ActionCoder(config.scene, rotation_bins=config.heads.rotation_bins)
+    rng = np.random.default_rng(0)
+    gen = torch.Generator().manual_seed(0)
+    grids, targets, ray_batches = [], [], []
+    for seed in range(NUM_SAMPLES):
+        frame = render_tabletop(64, 64, seed=seed)
+        intrinsics = CameraIntrinsics.from_matrix(frame.intrinsics, width=64, height=64)
+        cloud = deproject_depth(frame.depth, intrinsics, frame.camera_to_base, colors=frame.rgb)
+        grids.append(voxelizer.voxelize(cloud.points, cloud.colors).grid)
+        quaternion = rng.normal(size=4)
+        targets.append(coder.encode(frame.boxes[0].centre, quaternion / np.linalg.norm(quaternion),
+                                    gripper_open=bool(seed % 2), ignore_collision=seed == 1))
+        ray_batches.append(sample_ray_batch(
+            torch.as_tensor(frame.rgb, dtype=torch.float32)[None] / 255,
+            torch.as_tensor(frame.intrinsics, dtype=torch.float32)[None],
+            torch.as_tensor(frame.camera_to_base, dtype=torch.float32)[None],
+            config.render.rays_per_step, generator=gen))
+    return {
+        BatchKey.GRID: torch.stack(grids),
+        BatchKey.PROPRIO: torch.stack([make_proprio(True, (0.04, 0.04), i, 25)
+                                       for i in range(NUM_SAMPLES)]),
+        BatchKey.LANG_TOKENS: torch.randn(NUM_SAMPLES, 77, config.perceiver.lang_dim,
+                                          generator=gen),
+        BatchKey.LANG_MASK: torch.ones(NUM_SAMPLES, 77, dtype=torch.bool),
+        BatchKey.TRANSLATION_INDEX: torch.as_tensor(np.stack([t.translation_index
+                                                              for t in targets])),
+        BatchKey.ROTATION_INDEX: torch.as_tensor(np.stack([t.rotation_index for t in targets])),
+        BatchKey.GRIPPER_OPEN: torch.tensor([t.gripper_open for t in targets]),
+        BatchKey.IGNORE_COLLISION: torch.tensor([t.ignore_collision for t in targets]),
+        BatchKey.RAY_ORIGINS: torch.cat([r.rays.origins for r in ray_batches]),
+        BatchKey.RAY_DIRECTIONS: torch.cat([r.rays.directions for r in ray_batches]),
+        BatchKey.RAY_RGB: torch.cat([r.rgb for r in ray_batches]),
+        BatchKey.RAY_FEATURE: torch.randn(NUM_SAMPLES, config.render.rays_per_step,
+                                          config.field.feature_dim, generator=gen),
+    }
+
+
+def test_cpu_policy_overfits_a_handful_of_samples():
+    config = load_config('cpu')
+    torch.manual_seed(0)
+    policy = GNFactorPolicy(config)
+    batch = _real_batch(config)
+    optimizer = build_optimizer(policy.parameters(),
+                                dataclasses.replace(config.optim, lr=10 * config.optim.lr))
+    history = []
+    for _ in range(MAX_STEPS):
+        optimizer.zero_grad(set_to_none=True)
+        loss, logs = policy(batch)
+        loss.backward()
+        optimizer.step()
+        history.append(logs)
+        if all(logs[k] == 1.0 for k in ('acc_translation', 'acc_rotation', 'acc_gripper',
+                                        'acc_collision')):
+            break
+    final = history[-1]
+    assert final['acc_translation'] == 1.0, final
+    assert final['acc_rotation'] == 1.0, final
+    assert final['acc_gripper'] == 1.0 and final['acc_collision'] == 1.0, final
+    assert final['loss_action'] < 0.25 * history[0]['loss_action']
+    assert final['loss_rgb'] < 0.9 * history[0]['loss_rgb'], (history[0], final)
