@@ -52,3 +52,8 @@ def test_bad_config_is_one_clear_line_through_the_console_script():
                             text=True, env=env, timeout=120)
     assert result.returncode == 2
     assert "'nope' not found" in result.stderr and 'Traceback' not in result.stderr
+
+
+def test_bench_rejects_an_unknown_group(capsys):
+    assert main(['bench', 'voxelizr']) == 2
+    assert "unknown benchmark group(s) ['voxelizr']" in capsys.readouterr().err

@@ -16,8 +16,8 @@ HELP = 'benchmark voxelizer, attention, policy forward and training step (markdo
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument('--only', nargs='+', choices=sorted(CASES), default=[],
-                        help='run only these groups')
+    parser.add_argument('groups', nargs='*', metavar='GROUP',
+                        help=f'run only these groups (default: all of {", ".join(CASES)})')
     parser.add_argument('--configs', nargs='+', default=['paper', 'cpu'],
                         help='model configs for the policy and training rows')
     parser.add_argument('--repeats', type=int, default=5, help='timed repeats per case')
@@ -30,11 +30,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.repeats < 1:
         raise ValueError(f'--repeats {args.repeats}: expected >= 1')
+    unknown = sorted(set(args.groups) - set(CASES))
+    if unknown:
+        raise ValueError(f'unknown benchmark group(s) {unknown}: expected some of {list(CASES)}')
     settings = BenchSettings(configs=tuple(args.configs),
                              repeats=1 if args.quick else args.repeats,
                              slow_repeats=1 if args.quick else min(3, args.repeats),
                              quick=args.quick, device=args.device)
-    rows = run_suite(settings, tuple(args.only))
+    rows = run_suite(settings, tuple(args.groups))
     header = (f'gnfactor bench on {platform.machine()}, {os.cpu_count()} cores, '
               f'torch {torch.__version__}, {torch.get_num_threads()} threads, '
               f'device {settings.device}; medians of {settings.repeats} runs')
