@@ -1,15 +1,17 @@
 # The paper's architecture scaled to train on a 2-core CPU (tests, CI, the shipped checkpoint).
 # Same modules and wiring as model_paper.yaml; only widths, counts and resolutions shrink:
-#   40^3 voxels (2.5 cm over the same 1 m cube), patch 5 -> 8^3 = 512 voxel tokens + 77 language,
+#   40^3 voxels (2 cm over the simulated cell's 0.8 m cube), patch 5 -> 8^3 = 512 voxel tokens + 77 language,
 #   128 x 128 latents, 2 self-attention blocks, field 128 wide with 2 blocks, 128 rays of 32+16+16.
 # The feature width matches the offline MiniLM teacher/language encoder (384).
 name: cpu
 use_neural_field: true
 episode_keyframes: 25
 scene:
+  # The simulated cell's voxel box (robot base frame: the arm stands on the table, top at z = 0);
+  # the paper config keeps the official RLBench bounds. Bounds are per cell.
   voxel_size: 40
-  bounds_min: [-0.3, -0.5, 0.6]
-  bounds_max: [0.7, 0.5, 1.6]
+  bounds_min: [0.05, -0.40, -0.05]
+  bounds_max: [0.85, 0.40, 0.75]
   channel_order: peract
 encoder:
   channels: [8, 16, 16, 32]

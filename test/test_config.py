@@ -40,7 +40,8 @@ def test_cpu_config_is_the_same_architecture_smaller():
     assert cpu.scene.voxel_size < paper.scene.voxel_size
     assert cpu.num_tokens < paper.num_tokens
     assert cpu.use_neural_field and cpu.heads.rotation_bins == paper.heads.rotation_bins
-    assert cpu.scene.bounds_min == paper.scene.bounds_min
+    # Bounds are per cell: the cpu config is the simulated cell's, the paper's is RLBench's.
+    assert cpu.scene.bounds_min != paper.scene.bounds_min
 
 
 def test_unknown_keys_are_named(tmp_path):

@@ -32,7 +32,7 @@ def _real_batch(config):
     gen = torch.Generator().manual_seed(0)
     grids, targets, ray_batches = [], [], []
     for seed in range(NUM_SAMPLES):
-        frame = render_tabletop(64, 64, seed=seed)
+        frame = render_tabletop(64, 64, seed=seed, scene=config.scene)
         intrinsics = CameraIntrinsics.from_matrix(frame.intrinsics, width=64, height=64)
         cloud = deproject_depth(frame.depth, intrinsics, frame.camera_to_base, colors=frame.rgb)
         grids.append(voxelizer.voxelize(cloud.points, cloud.colors).grid)

@@ -49,7 +49,7 @@ def bench_voxelizer(settings: BenchSettings) -> list[Row]:
     sizes = ((64, 48),) if settings.quick else ((128, 128), (640, 480))
     rows = []
     for width, height in sizes:
-        frame = render_tabletop(width, height)
+        frame = render_tabletop(width, height, scene=scene)
         intrinsics = CameraIntrinsics.from_matrix(frame.intrinsics, width=width, height=height)
         cloud = deproject_depth(frame.depth, intrinsics, frame.camera_to_base, colors=frame.rgb)
         points = torch.as_tensor(cloud.points, device=settings.device)

@@ -32,17 +32,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--height', type=int, default=128, help='camera image height (pixels)')
     parser.add_argument('--seed', type=int, default=0, help='scene and weight seed')
     parser.add_argument('--instruction', default='stack the red block on the green block')
+    parser.add_argument('--language', choices=('minilm', 'clip', 'hashed'), default='minilm',
+                        help="instruction encoder: minilm (offline, ships its weights; 384-d, the "
+                             "cpu config), clip (512-d, the paper config; needs its weights), "
+                             "hashed (seeded per-word vectors, no semantics: for running the "
+                             "paper config offline)")
+    parser.add_argument('--language-model', default='',
+                        help='hub id or local folder of the language model (clip)')
     parser.add_argument('--device', default='cuda' if torch.cuda.is_available() else 'cpu')
     parser.add_argument('--out', type=Path, default=Path('out/demo'),
                         help='folder for demo.png (what the policy saw and predicted)')
 
 
-def placeholder_language_tokens(instruction: str, num_tokens: int,
-                                dim: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """Hashed per-word random vectors: a stand-in until a real language encoder is configured.
+def hashed_language_tokens(instruction: str, num_tokens: int,
+                           dim: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Seeded per-word random vectors: lets the paper config (CLIP, 512-d) run offline.
 
     Deterministic per word, so the same instruction always gives the same tokens. It carries no
-    semantics; CLIP / MiniLM encoders replace it (teachers issue). # (L, D), (L,)
+    semantics and is never the default. # (L, D), (L,)
     """
     words = instruction.lower().split()[:num_tokens]
     tokens = torch.zeros(num_tokens, dim)
@@ -52,6 +59,22 @@ def placeholder_language_tokens(instruction: str, num_tokens: int,
     mask = torch.zeros(num_tokens, dtype=torch.bool)
     mask[:len(words)] = True
     return tokens, mask
+
+
+def encode_instruction(args: argparse.Namespace, num_tokens: int,
+                       dim: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The instruction's (L, D) tokens and (L,) mask from the chosen encoder."""
+    if args.language == 'hashed':
+        return hashed_language_tokens(args.instruction, num_tokens, dim)
+    from gnfactor_ros.teachers import build_language_encoder, LanguageEncoderConfig
+    encoder = build_language_encoder(LanguageEncoderConfig(
+        backend=args.language, model=args.language_model, max_tokens=num_tokens))
+    if encoder.dim != dim:
+        raise ValueError(f'language encoder {args.language!r} gives {encoder.dim}-d tokens but '
+                         f'the model config expects perceiver.lang_dim={dim}: use --language '
+                         f"{'minilm' if dim == 384 else 'clip'} (or hashed)")
+    embedding = encoder.encode(args.instruction)
+    return embedding.tokens, embedding.mask
 
 
 def _save_figure(path: Path, frame, grid: torch.Tensor, prediction, scene) -> None:
@@ -89,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
     timings: dict[str, float] = {}
 
     start = time.perf_counter()
-    frame = render_tabletop(args.width, args.height, seed=args.seed)
+    frame = render_tabletop(args.width, args.height, seed=args.seed, scene=config.scene)
     timings['render RGB-D frame'] = time.perf_counter() - start
 
     intrinsics = CameraIntrinsics.from_matrix(frame.intrinsics, width=args.width,
@@ -104,8 +127,8 @@ def run(args: argparse.Namespace) -> int:
     timings['voxelize'] = time.perf_counter() - start
 
     policy = GNFactorPolicy(config).to(device).eval()
-    tokens, mask = placeholder_language_tokens(args.instruction, config.perceiver.lang_tokens,
-                                               config.perceiver.lang_dim)
+    tokens, mask = encode_instruction(args, config.perceiver.lang_tokens,
+                                      config.perceiver.lang_dim)
     obs = PolicyObservation(grid=voxels.grid, lang_tokens=tokens, lang_mask=mask,
                             gripper_open=True, finger_positions=(0.04, 0.04), step=0)
     policy.select_action(obs)                                            # warm-up
@@ -119,7 +142,8 @@ def run(args: argparse.Namespace) -> int:
     print(f'frame {args.width}x{args.height}: {cloud.points.shape[0]} points, '
           f'{cloud.num_invalid} invalid depth pixels dropped; {voxels.num_occupied} occupied '
           f'voxels, {voxels.num_out_of_bounds} points outside the scene bounds')
-    print(f'instruction: {args.instruction!r} (placeholder hashed-word tokens)')
+    print(f'instruction: {args.instruction!r} ({args.language} encoder, '
+          f'{int(mask.sum())} tokens)')
     print('predicted keyframe:')
     print(f'  position (m)     {np.array2string(prediction.position, precision=3)}')
     print(f'  quaternion xyzw  {np.array2string(prediction.quaternion_xyzw, precision=3)}')
