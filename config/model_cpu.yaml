@@ -55,6 +55,7 @@ perceiver:
   dropout: 0.0
 heads:
   rotation_bins: 72
+  fuse_channels: 0
   mlp_hidden: 64
 loss:
   action_weight: 1.0

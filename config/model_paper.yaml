@@ -49,7 +49,8 @@ perceiver:
   out_channels: 128
   dropout: 0.1
 heads:
-  rotation_bins: 72             # 5 degree bins
+  rotation_bins: 72
+  fuse_channels: 0              # official code: 128 (a 1.8 TFLOP conv at 100^3)             # 5 degree bins
   mlp_hidden: 256
 loss:
   action_weight: 1.0            # real cell: 0.1

@@ -109,3 +109,19 @@ def test_bad_inputs_raise_naming_the_value():
         translation_argmax(torch.zeros(2, 2))
     with pytest.raises(ValueError, match='temperature=0'):
         spatial_softmax_3d(torch.zeros(1, 1, 2, 2, 2), temperature=0)
+
+
+def test_official_fuse_block_is_reachable_and_the_paper_default_has_none():
+    paper = QHeads(HeadsConfig(), in_channels=256)
+    official = QHeads(HeadsConfig(fuse_channels=128), in_channels=256)
+    assert isinstance(paper.fuse, torch.nn.Identity)
+    assert paper.translation.in_channels == 256 and official.translation.in_channels == 128
+    # The official block is one 256 -> 128 k3 conv: 27 * 256 * 128 weights + 128 biases more,
+    # while its smaller pooled features shrink the MLP's first layer.
+    fuse_params = 27 * 256 * 128 + 128
+    conv_delta = 27 * 128 + 1 - (27 * 256 + 1)
+    mlp_delta = (4 * 128 - 4 * 256) * HeadsConfig().mlp_hidden
+    count = lambda m: sum(p.numel() for p in m.parameters())  # noqa: E731
+    assert count(official) - count(paper) == fuse_params + conv_delta + mlp_delta
+    out = official(torch.randn(1, 256, 5, 6, 7))
+    assert out.translation.shape == (1, 5, 6, 7) and out.rotation.shape == (1, 3, 72)

@@ -133,11 +133,13 @@ class HeadsConfig:
 
     rotation_bins: int = 72          # 360 / 5 degrees per axis
     mlp_hidden: int = 256
+    fuse_channels: int = 0           # 0 = paper (one conv); official code: 128 (PerAct `final`)
 
     def __post_init__(self) -> None:
         _require(self.rotation_bins > 0 and 360 % self.rotation_bins == 0,
                  f'heads.rotation_bins={self.rotation_bins}: expected a divisor of 360')
         _require(self.mlp_hidden > 0, f'heads.mlp_hidden={self.mlp_hidden}: expected > 0')
+        _require(self.fuse_channels >= 0, f'heads.fuse_channels={self.fuse_channels}: >= 0')
 
     @property
     def rotation_resolution_deg(self) -> float:

@@ -1,11 +1,13 @@
-"""The four Q heads of PerAct / GNFactor on the fused volume (v, v_PT).
+"""The four Q heads of PerAct / GNFactor on the fused volume u = (v, v_PT).
 
-u = ReLU(Conv3d k3 (v, v_PT) -> C/2) is PerAct's `final` block (paper: 256 -> 128 channels).
-Q_trans = Conv3d k3 (u) -> 1 channel: one logit per voxel (B, X, Y, Z). Q_rot, Q_open and
-Q_collide share one MLP on [global max pool of u (B, C/2), 3D spatial softmax of u (B, 3 C/2)],
-Linear -> mlp_hidden -> ReLU -> Linear -> mlp_hidden -> ReLU -> Linear -> 3 R + 2 + 2 (PerAct's
-dense0, dense1 and rot_grip_collision_ff). PerAct also pools its 1x1-preprocessed input grid and
-the Perceiver's 20^3 output; here the heads only receive (v, v_PT) and pool u, which mixes both.
+Paper (appendix, REFERENCE 2): Q_trans is "a 3D convolutional layer": Conv3d k3 (u) -> 1 channel,
+one logit per voxel (B, X, Y, Z). Q_rot, Q_open and Q_collide share one MLP on [global max pool
+of u (B, C), 3D spatial softmax of u (B, 3 C)], Linear -> mlp_hidden -> ReLU -> Linear ->
+mlp_hidden -> ReLU -> Linear -> 3 R + 2 + 2 (PerAct's dense0, dense1, rot_grip_collision_ff).
+
+heads.fuse_channels > 0 first applies PerAct's `final` block, u = ReLU(Conv3d k3 (u) -> fuse).
+The official GNFactor code has it (256 -> 128): at 100^3 that one conv is 1.8 TFLOP per sample,
+about 7x the rest of the network, so the paper's single conv (fuse_channels 0) is the default.
 
 The spatial softmax follows PerAct's SpatialSoftmax3D (fixed temperature 0.01, coordinates
 linspace(-1, 1, n) per axis) with one fix: PerAct builds its grids with np.meshgrid's default 'xy'
@@ -87,8 +89,9 @@ class QHeads(nn.Module):
             raise ValueError(f'QHeads in_channels={in_channels}: expected >= 2 (v and v_PT)')
         self.config = config
         self.in_channels = in_channels
-        fused = in_channels // 2
-        self.fuse = nn.Conv3d(in_channels, fused, kernel_size=3, padding=1)
+        fused = config.fuse_channels or in_channels
+        self.fuse = (nn.Sequential(nn.Conv3d(in_channels, fused, kernel_size=3, padding=1),
+                                   nn.ReLU()) if config.fuse_channels else nn.Identity())
         self.translation = nn.Conv3d(fused, 1, kernel_size=3, padding=1)
         hidden = config.mlp_hidden
         self.num_logits = 3 * config.rotation_bins + GRIPPER_CLASSES + COLLISION_CLASSES
@@ -104,9 +107,9 @@ class QHeads(nn.Module):
             raise ValueError(f'QHeads volume channels {volume.shape[1]}: expected '
                              f'in_channels={self.in_channels}')
         b = volume.shape[0]
-        u = F.relu(self.fuse(volume))                                 # (B, C/2, X, Y, Z)
+        u = self.fuse(volume)                                         # (B, C_u, X, Y, Z)
         translation = self.translation(u).squeeze(1)                  # (B, X, Y, Z)
-        pooled = torch.cat([u.amax(dim=(2, 3, 4)), spatial_softmax_3d(u)], dim=1)  # (B, 2 C)
+        pooled = torch.cat([u.amax(dim=(2, 3, 4)), spatial_softmax_3d(u)], dim=1)  # (B, 4 C_u)
         logits = self.mlp(pooled)                                     # (B, 3 R + 4)
         bins = self.config.rotation_bins
         rotation = logits[:, :3 * bins].reshape(b, 3, bins)           # (B, 3, R)
