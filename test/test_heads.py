@@ -125,3 +125,18 @@ def test_official_fuse_block_is_reachable_and_the_paper_default_has_none():
     assert count(official) - count(paper) == fuse_params + conv_delta + mlp_delta
     out = official(torch.randn(1, 256, 5, 6, 7))
     assert out.translation.shape == (1, 5, 6, 7) and out.rotation.shape == (1, 3, 72)
+
+
+def test_one_channel_conv_equals_torch_conv3d_forward_and_backward():
+    from gnfactor_ros.model.heads import OneChannelConv3d
+    torch.manual_seed(0)
+    conv = OneChannelConv3d(6)
+    x = torch.randn(2, 6, 5, 7, 4, requires_grad=True)
+    out = conv(x)
+    reference = torch.nn.functional.conv3d(x, conv.weight, conv.bias, padding=1)
+    assert out.shape == reference.shape == (2, 1, 5, 7, 4)
+    assert torch.allclose(out, reference, atol=1e-5)
+    grads = torch.autograd.grad(out.square().sum(), (x, conv.weight, conv.bias))
+    expected = torch.autograd.grad(reference.square().sum(), (x, conv.weight, conv.bias))
+    for got, want in zip(grads, expected):
+        assert torch.allclose(got, want, atol=1e-4)

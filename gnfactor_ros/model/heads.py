@@ -36,6 +36,30 @@ def _check_volume(name: str, volume: torch.Tensor, dims: int) -> None:
         raise ValueError(f'{name} shape {tuple(volume.shape)}: expected {expected}')
 
 
+class OneChannelConv3d(nn.Conv3d):
+    """Conv3d(C -> 1, k3, pad 1) computed as one matmul to the 27 taps and a shifted sum.
+
+    Same parameters (state_dict-compatible) and same result as nn.Conv3d; oneDNN runs a
+    single-output-channel 3D conv far below its matmul speed (about 6x slower at 256 x 100^3 on
+    2 cores), while (27, C) @ (C, X Y Z) is one large GEMM.
+    """
+
+    def __init__(self, in_channels: int) -> None:
+        super().__init__(in_channels, 1, kernel_size=3, padding=1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, C, X, Y, Z) -> (B, 1, X, Y, Z)."""
+        b, c, nx, ny, nz = x.shape
+        taps = self.weight.reshape(c, 27).t()                        # (27, C), (dx, dy, dz) order
+        y = torch.matmul(taps, x.reshape(b, c, -1))                   # (B, 27, X Y Z)
+        y = F.pad(y.reshape(b, 27, nx, ny, nz), (1, 1, 1, 1, 1, 1))  # (B, 27, X+2, Y+2, Z+2)
+        out = self.bias.view(1, 1, 1, 1).expand(b, nx, ny, nz).clone()
+        for k in range(27):
+            dx, dy, dz = k // 9, (k // 3) % 3, k % 3
+            out = out + y[:, k, dx:dx + nx, dy:dy + ny, dz:dz + nz]   # (B, X, Y, Z)
+        return out.unsqueeze(1)
+
+
 def spatial_softmax_3d(features: torch.Tensor,
                        temperature: float = SPATIAL_SOFTMAX_TEMPERATURE) -> torch.Tensor:
     """Return the softmax-weighted mean normalised (x, y, z) per channel: (B, C, ...) -> (B, 3 C).
@@ -92,7 +116,7 @@ class QHeads(nn.Module):
         fused = config.fuse_channels or in_channels
         self.fuse = (nn.Sequential(nn.Conv3d(in_channels, fused, kernel_size=3, padding=1),
                                    nn.ReLU()) if config.fuse_channels else nn.Identity())
-        self.translation = nn.Conv3d(fused, 1, kernel_size=3, padding=1)
+        self.translation = OneChannelConv3d(fused)
         hidden = config.mlp_hidden
         self.num_logits = 3 * config.rotation_bins + GRIPPER_CLASSES + COLLISION_CLASSES
         self.mlp = nn.Sequential(
