@@ -57,10 +57,6 @@ class Voxelizer:
         # The padded grid starts one voxel below the bounds (the out-of-bounds layer).
         self._shifted_min = lo - res  # (3,)
         self._padded = n + 2
-        # Normalized cropped index i / N per axis, broadcastable over (X, Y, Z).
-        ramp = torch.arange(n, dtype=torch.float32, device=self.device) / n  # (N,)
-        index_grid = torch.meshgrid(ramp, ramp, ramp, indexing='ij')  # 3 x (N, N, N)
-        self._index_grid = torch.stack(index_grid)  # (3, N, N, N)
 
     def voxelize(self, points: ArrayLike, colors: ArrayLike) -> VoxelGrid:
         """Voxelize one cloud: points (M, 3) metres, colors (M, 3) uint8 or float in [0, 1].
@@ -145,19 +141,31 @@ class Voxelizer:
 
     def _scatter(self, pts: torch.Tensor, rgb: torch.Tensor, lin: torch.Tensor,
                  batch: int) -> torch.Tensor:
-        """Scatter-mean [xyz, rgb] by linear index; return the cropped (B, 10, N, N, N) grid."""
-        p = self._padded
+        """Scatter-mean [xyz, rgb] by linear index; return the cropped (B, 10, N, N, N) grid.
+
+        Sparse: only the occupied voxels are averaged (sort-based unique, then a (K, 7)
+        index_add) and written into a zeroed grid. The dense (N+2)^3 sum grid of the direct
+        transcription spent most of its time on passes over empty voxels (3x slower at 640x480,
+        5x at 128x128 on this machine).
+        """
+        p, n = self._padded, self.scene.voxel_size
+        b_index, rest = lin // p ** 3, lin % p ** 3                          # (M,), (M,)
+        ijk = torch.stack([rest // (p * p), (rest // p) % p, rest % p], dim=1) - 1  # (M, 3)
+        inside = ((ijk >= 0) & (ijk < n)).all(dim=1)                         # (M,) not border
+        ijk, b_index = ijk[inside], b_index[inside]
+        cell = (b_index * n + ijk[:, 0]) * n * n + ijk[:, 1] * n + ijk[:, 2]  # (M',) in B N^3
+        cells, inverse = torch.unique(cell, return_inverse=True)             # (K,), (M',)
         ones = torch.ones((pts.shape[0], 1), dtype=torch.float32, device=self.device)
-        values = torch.cat([pts, rgb, ones], dim=1)  # (M, 7): sums of xyz, rgb and the count
-        sums = torch.zeros((batch * p ** 3, 7), dtype=torch.float32, device=self.device)
-        sums.index_add_(0, lin, values)
-        sums = sums.view(batch, p, p, p, 7)[:, 1:-1, 1:-1, 1:-1]  # (B, N, N, N, 7)
-        count = sums[..., 6:7]  # (B, N, N, N, 1)
-        occupied = (count > 0).to(torch.float32)  # (B, N, N, N, 1)
-        mean = sums[..., :6] / count.clamp(min=1.0)  # (B, N, N, N, 6), zero where empty
-        mean = mean.permute(0, 4, 1, 2, 3)  # (B, 6, N, N, N)
-        occupied = occupied.permute(0, 4, 1, 2, 3)  # (B, 1, N, N, N)
+        values = torch.cat([pts, rgb, ones], dim=1)[inside]                  # (M', 7)
+        sums = torch.zeros((cells.shape[0], 7), dtype=torch.float32, device=self.device)
+        sums.index_add_(0, inverse, values)                                  # (K, 7)
+        mean = sums[:, :6] / sums[:, 6:7]                                    # (K, 6), count >= 1
+        voxel = cells % n ** 3                                               # (K,)
+        index = torch.stack([voxel // (n * n), (voxel // n) % n, voxel % n], dim=1)  # (K, 3)
         xyz, colour = mean[:, :3], mean[:, 3:]
-        index = self._index_grid.unsqueeze(0) * occupied  # (B, 3, N, N, N)
         first, second = (xyz, colour) if self.scene.channel_order == 'peract' else (colour, xyz)
-        return torch.cat([first, second, index, occupied], dim=1)  # (B, 10, N, N, N)
+        occupied = torch.ones((cells.shape[0], 1), dtype=torch.float32, device=self.device)
+        features = torch.cat([first, second, index.to(torch.float32) / n, occupied], dim=1)
+        out = torch.zeros((batch, 10, n ** 3), dtype=torch.float32, device=self.device)
+        out[cells // n ** 3, :, voxel] = features                            # (K, 10) scattered
+        return out.view(batch, 10, n, n, n)  # (B, 10, N, N, N); empty voxels all zero
