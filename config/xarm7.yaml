@@ -49,6 +49,8 @@ path:
   max_joint_step_rad: 0.2
   min_singular_value: 0.005
   max_samples: 600
+  rest_tolerance_m: 5.0e-4            # closer targets are rest points (one-point plans)
+  rest_tolerance_rad: 2.0e-3
 timing:
   max_tcp_speed_m_s: 0.5
   max_tcp_angular_speed_rad_s: 2.0

@@ -14,6 +14,10 @@ if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
   # Debian's python3 ships without venv/ensurepip.
   need=()
   "$PYTHON" -c 'import ensurepip' 2>/dev/null || need+=(python3-venv python3-pip)
+  # The simulated cell renders offscreen on the CPU: Mesa's EGL (software device), OSMesa fallback.
+  for pkg in libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6; do
+    dpkg -s "$pkg" >/dev/null 2>&1 || need+=("$pkg")
+  done
   if [ ${#need[@]} -gt 0 ]; then
     echo "setup: apt-get install ${need[*]}"
     apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${need[@]}"

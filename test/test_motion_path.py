@@ -122,6 +122,17 @@ def test_the_current_pose_is_one_rest_point(planner):
     assert result.plan.points[0].positions == tuple(planner.model.home)
 
 
+def test_sub_millimetre_moves_are_rest_points_and_larger_ones_are_timed(planner):
+    start = planner.model.fk(planner.model.home)
+    tolerance = planner.config.path.rest_tolerance_m
+    nudge = planner.plan(planner.model.home, start.position + [0.6 * tolerance, 0, 0],
+                         start.quaternion, True)
+    assert nudge.ok and len(nudge.plan.points) == 1 and 'rest point' in nudge.message
+    step = planner.plan(planner.model.home, start.position + [1.2 * tolerance, 0, 0],
+                        start.quaternion, True)
+    assert step.ok and len(step.plan.points) > 1 and step.plan.duration > 0
+
+
 def test_slerp_halfway_is_half_the_turn():
     start = Pose(position=np.zeros(3), rotation=np.eye(3))
     target = Pose(position=np.array([0.2, 0.0, 0.0]), rotation=pin.exp3(np.array([0, 0, 1.2])))

@@ -17,6 +17,7 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from gnfactor_ros.bench.motion import bench_motion
+from gnfactor_ros.bench.sim import bench_sim
 from gnfactor_ros.bench.timing import measure, Row, Timing
 from gnfactor_ros.core.camera import CameraIntrinsics, deproject_depth
 from gnfactor_ros.core.synthetic_scene import render_tabletop
@@ -155,7 +156,7 @@ def bench_training_step(settings: BenchSettings) -> list[Row]:
 
 
 CASES = {'voxelizer': bench_voxelizer, 'attention': bench_attention, 'policy': bench_policy,
-         'train': bench_training_step, 'motion': bench_motion}
+         'train': bench_training_step, 'motion': bench_motion, 'sim': bench_sim}
 
 
 def run_suite(settings: BenchSettings, only: tuple[str, ...] = ()) -> list[Row]:

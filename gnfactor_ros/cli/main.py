@@ -6,9 +6,9 @@ import argparse
 import logging
 import sys
 
-from gnfactor_ros.cli import bench, demo, info
+from gnfactor_ros.cli import bench, demo, info, sim
 
-SUBCOMMANDS = {'demo': demo, 'info': info, 'bench': bench}
+SUBCOMMANDS = {'demo': demo, 'info': info, 'bench': bench, 'sim': sim}
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -158,4 +158,4 @@ class PerceiverIO(nn.Module):
         out = self.out_proj(out)                                      # (B, out, G, G, G)
         out = F.interpolate(out, size=(n, n, n), mode='trilinear',
                             align_corners=False)                      # (B, out, N, N, N)
-        return F.relu(out)
+        return F.relu(out, inplace=True)                               # fresh tensor: no copy

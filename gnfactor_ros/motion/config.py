@@ -124,10 +124,15 @@ class PathConfig:
     max_joint_step_rad: float = 0.2      # a larger jump between samples is a flip: refuse
     min_singular_value: float = 0.005    # of the 6x7 TCP Jacobian (m, rad mixed): refuse below
     max_samples: int = 600
+    # A target this close to the current TCP pose is a rest point (a one-point plan), not a
+    # move: a sub-millimetre path has no usable derivative bounds to time it by.
+    rest_tolerance_m: float = 5e-4
+    rest_tolerance_rad: float = 2e-3
 
     def __post_init__(self) -> None:
         _positive((self.max_step_m, self.max_step_rad, self.line_tolerance_m,
-                   self.max_joint_step_rad, self.min_singular_value), 'path settings')
+                   self.max_joint_step_rad, self.min_singular_value, self.rest_tolerance_m,
+                   self.rest_tolerance_rad), 'path settings')
         require(0.0 < self.refine_fraction < 1.0,
                 f'path.refine_fraction={self.refine_fraction}: expected in (0, 1)')
         require(self.max_samples >= 2, f'path.max_samples={self.max_samples}: expected >= 2')

@@ -9,7 +9,7 @@ jump, line deviation) -> the timing (joint velocity, acceleration and jerk limit
 The workspace box (config workspace.box_min/max) is in the robot base frame (the URDF root) and
 bounds the TARGET: the box is convex, so a path from a start inside it stays inside; a start
 outside it (e.g. the home pose) may move in. It is the motion config's own setting, unrelated to
-the voxel scene bounds of config/model_*.yaml (whose z [0.6, 1.6] is RLBench's world frame).
+the policy's voxel scene bounds (config/model_*.yaml: per cell; the paper config keeps RLBench's).
 """
 
 from __future__ import annotations
@@ -29,9 +29,6 @@ from gnfactor_ros.motion.timing import PathTimer
 LOG = logging.getLogger(__name__)
 # Current joints may sit this far outside a limit (encoder noise) and are clamped onto it.
 _JOINT_STATE_SLACK = 1e-4
-# Below these the target is the current pose: the plan is one rest point.
-_SAME_POSITION_M = 1e-6
-_SAME_ROTATION_RAD = 1e-6
 
 
 def _vector(value: object, size: int, name: str) -> tuple[np.ndarray | None, str]:
@@ -116,11 +113,14 @@ class LinearMotionPlanner:
                 f'{np.degrees(solution.orientation_error):.1f} deg off)'))
         start = self.model.fk(q_start)
         moved, turned = pose_error(target, start)
-        if moved < _SAME_POSITION_M and turned < _SAME_ROTATION_RAD:
+        rest = self.config.path
+        if moved < rest.rest_tolerance_m and turned < rest.rest_tolerance_rad:
             zero = np.zeros((1, self.model.dof))
             plan = JointTrajectoryPlan.from_arrays(self.joint_names, np.zeros(1), q_start[None],
                                                    zero, zero, gripper)
-            return PlanResult(plan, None, 'already at the target: one rest point')
+            return PlanResult(plan, None, (
+                f'already at the target ({moved * 1e3:.2f} mm, {np.degrees(turned):.2f} deg '
+                'away, within path.rest_tolerance): one rest point'))
         path = self.sampler.sample(q_start, target)
         if not path.ok:
             return self._refuse(path.refusal, path.message)
