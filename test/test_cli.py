@@ -26,12 +26,16 @@ def test_info_prints_every_module_with_its_parameter_count(capsys):
     assert '589 Perceiver tokens' in out
 
 
-def test_demo_prints_a_keyframe_and_writes_the_figure(tmp_path, capsys):
-    assert main(['demo', '--width', '64', '--height', '48', '--out', str(tmp_path)]) == 0
+def test_demo_runs_the_main_job_on_the_simulated_cell(tmp_path, capsys):
+    assert main(['demo', '--steps', '1', '--out', str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert re.search(r'position \(m\)\s+\[[-\d. ]+\]', out)
-    assert re.search(r'policy select_action\s+[\d.]+ ms', out)
-    assert 'invalid depth pixels dropped' in out
+    # The shipped bag replays and keyframe discovery finds the expert's steps in it.
+    assert re.search(r'replay push_button_v00_s0000: \d+ frames .* finds [1-9]\d* keyframes', out)
+    assert 'expert in the simulated cell: 4 keyframes, success True' in out
+    assert 'UNTRAINED' in out
+    assert re.search(r'step 0: \d+ points .* -> keyframe at \[[-\d., ]+\] m', out)
+    assert re.search(r'-> (executed|refused \(\w+\))', out)
+    assert re.search(r'policy\s+[\d.]+ ms', out)
     figure = tmp_path / 'demo.png'
     assert figure.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
 

@@ -1,7 +1,13 @@
-"""`gnfactor demo`: the main job's end-to-end path on the embedded default, no hardware.
+"""`gnfactor demo`: the main job on the embedded default, the simulated cell and a shipped bag.
 
-RGB-D frame -> deprojection into the base frame -> voxel grid -> GNFactor policy -> keyframe,
-with the time of every stage and a PNG of what the policy saw and where it wants to go.
+1. Replay: a shipped demo bag is read back and PerAct's keyframe discovery runs on its joint
+   states and gripper (what training will do).
+2. Expert: the task's scripted keyframes run in the simulated cell through the motion core.
+3. Policy: closed loop in the same episode: front RGB-D -> deprojection with the calibration ->
+   voxel grid -> GNFactor (MiniLM instruction tokens) -> keyframe -> linear planner -> the arm,
+   for a few steps; every stage timed. Until a trained checkpoint ships, the weights are
+   seeded and untrained, and the output says so.
+Writes out/demo/demo.png: the front camera, the voxel grid from above and the best voxels.
 """
 
 from __future__ import annotations
@@ -15,33 +21,41 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from gnfactor_ros.core.camera import CameraIntrinsics, deproject_depth
-from gnfactor_ros.core.synthetic_scene import render_tabletop
+from gnfactor_ros.core.camera import deproject_depth
+from gnfactor_ros.core.keyframes import discover_keyframes
 from gnfactor_ros.core.voxelizer import Voxelizer
 from gnfactor_ros.model.batch import PolicyObservation
+from gnfactor_ros.model.checkpoint import load_checkpoint
 from gnfactor_ros.model.config import load_config
 from gnfactor_ros.model.policy import GNFactorPolicy
+from gnfactor_ros.paths import share_dir
 
-HELP = 'voxelize a generated RGB-D frame, run the policy, print the predicted keyframe'
+HELP = ('run the main job: replay a shipped bag, the expert and the policy closed loop in the '
+        'simulated cell')
 LOG = logging.getLogger(__name__)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('--task', default='push_button',
+                        help='simulated task (see gnfactor sim tasks)')
+    parser.add_argument('--variation', type=int, default=0, help='task variation index')
+    parser.add_argument('--seed', type=int, default=0, help='episode and weight seed')
+    parser.add_argument('--steps', type=int, default=3, help='policy keyframe steps to run')
     parser.add_argument('--config', default='cpu', help="model config: 'cpu', 'paper' or a path")
-    parser.add_argument('--width', type=int, default=128, help='camera image width (pixels)')
-    parser.add_argument('--height', type=int, default=128, help='camera image height (pixels)')
-    parser.add_argument('--seed', type=int, default=0, help='scene and weight seed')
-    parser.add_argument('--instruction', default='stack the red block on the green block')
+    parser.add_argument('--checkpoint', type=Path,
+                        help='trained checkpoint (default: seeded untrained weights)')
     parser.add_argument('--language', choices=('minilm', 'clip', 'hashed'), default='minilm',
-                        help="instruction encoder: minilm (offline, ships its weights; 384-d, the "
-                             "cpu config), clip (512-d, the paper config; needs its weights), "
-                             "hashed (seeded per-word vectors, no semantics: for running the "
-                             "paper config offline)")
+                        help='instruction encoder: minilm (offline, ships its weights; 384-d, '
+                             'the cpu config), clip (512-d, the paper config; needs its '
+                             'weights), hashed (seeded per-word vectors, no semantics: runs the '
+                             'paper config offline)')
     parser.add_argument('--language-model', default='',
                         help='hub id or local folder of the language model (clip)')
+    parser.add_argument('--bag', type=Path,
+                        help='demo bag to replay (default: the shipped bag of --task)')
     parser.add_argument('--device', default='cuda' if torch.cuda.is_available() else 'cpu')
     parser.add_argument('--out', type=Path, default=Path('out/demo'),
-                        help='folder for demo.png (what the policy saw and predicted)')
+                        help='folder for demo.png')
 
 
 def hashed_language_tokens(instruction: str, num_tokens: int,
@@ -61,11 +75,11 @@ def hashed_language_tokens(instruction: str, num_tokens: int,
     return tokens, mask
 
 
-def encode_instruction(args: argparse.Namespace, num_tokens: int,
+def encode_instruction(args: argparse.Namespace, instruction: str, num_tokens: int,
                        dim: int) -> tuple[torch.Tensor, torch.Tensor]:
     """The instruction's (L, D) tokens and (L,) mask from the chosen encoder."""
     if args.language == 'hashed':
-        return hashed_language_tokens(args.instruction, num_tokens, dim)
+        return hashed_language_tokens(instruction, num_tokens, dim)
     from gnfactor_ros.teachers import build_language_encoder, LanguageEncoderConfig
     encoder = build_language_encoder(LanguageEncoderConfig(
         backend=args.language, model=args.language_model, max_tokens=num_tokens))
@@ -73,32 +87,56 @@ def encode_instruction(args: argparse.Namespace, num_tokens: int,
         raise ValueError(f'language encoder {args.language!r} gives {encoder.dim}-d tokens but '
                          f'the model config expects perceiver.lang_dim={dim}: use --language '
                          f"{'minilm' if dim == 384 else 'clip'} (or hashed)")
-    embedding = encoder.encode(args.instruction)
+    embedding = encoder.encode(instruction)
     return embedding.tokens, embedding.mask
 
 
-def _save_figure(path: Path, frame, grid: torch.Tensor, prediction, scene) -> None:
+def replay_shipped_bag(args: argparse.Namespace) -> str:
+    """Keyframe discovery on a demo bag's joint states and gripper: one summary line."""
+    from gnfactor_ros.data.bag_reader import load_episode
+    bag = args.bag
+    if bag is None:
+        candidates = sorted(share_dir('bags').glob(f'{args.task}_v*'))
+        if not candidates:
+            return f'replay: no shipped bag for task {args.task!r} in {share_dir("bags")}'
+        bag = candidates[0]
+    episode = load_episode(bag)
+    keyframes = discover_keyframes(episode.joint_velocities, episode.gripper_open)
+    return (f'replay {bag.name}: {len(episode.stamps_ns)} frames of "{episode.instruction}", '
+            f'PerAct keyframe discovery finds {len(keyframes)} keyframes at frames {keyframes}')
+
+
+def _policy(args: argparse.Namespace, device: torch.device):
+    if args.checkpoint is not None:
+        policy, info = load_checkpoint(args.checkpoint, device=device)
+        return policy, f'checkpoint {args.checkpoint} (step {info.step})'
+    torch.manual_seed(args.seed)
+    config = load_config(args.config)
+    return (GNFactorPolicy(config).to(device).eval(),
+            f'config {config.name!r}, UNTRAINED seeded weights (no checkpoint given): the '
+            'keyframes show the pipeline, not a skill')
+
+
+def _save_figure(path: Path, rgb: np.ndarray, grid: torch.Tensor, prediction, scene) -> None:
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
     occupancy = grid[-1].cpu().numpy() > 0                              # (N, N, N)
-    fig, axes = plt.subplots(1, 3, figsize=(12, 4))
-    axes[0].imshow(frame.rgb)
-    axes[0].set_title('front camera RGB')
-    axes[1].imshow(np.where(frame.depth > 0, frame.depth, np.nan), cmap='viridis')
-    axes[1].set_title('depth (m), white = no return')
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.5))
+    axes[0].imshow(rgb)
+    axes[0].set_title('front camera (the policy input, with depth)')
     # Height map: the top occupied voxel of every (x, y) column, in metres; NaN = empty column.
     z_index = occupancy.shape[2] - 1 - np.argmax(occupancy[:, :, ::-1], axis=2)   # (X, Y)
     z_top = scene.bounds_min[2] + (z_index + 0.5) * scene.resolution[2]
     height = np.where(occupancy.any(axis=2), z_top, np.nan).T                      # (Y, X)
     extent = (scene.bounds_min[0], scene.bounds_max[0], scene.bounds_min[1], scene.bounds_max[1])
-    image = axes[2].imshow(height, origin='lower', extent=extent, cmap='viridis')
-    fig.colorbar(image, ax=axes[2], label='top of occupied voxels z (m)')
+    image = axes[1].imshow(height, origin='lower', extent=extent, cmap='viridis')
+    fig.colorbar(image, ax=axes[1], label='top of occupied voxels z (m)')
     centres = prediction.top_voxel_centres
-    axes[2].scatter(centres[:, 0], centres[:, 1], c='orange', s=25, label='best voxels')
-    axes[2].scatter(*prediction.position[:2], marker='*', s=200, c='red', label='keyframe')
-    axes[2].set_title('voxel grid seen from above (x, y in m)')
-    axes[2].legend(loc='lower right', fontsize=8)
+    axes[1].scatter(centres[:, 0], centres[:, 1], c='orange', s=25, label='best voxels')
+    axes[1].scatter(*prediction.position[:2], marker='*', s=200, c='red', label='keyframe')
+    axes[1].set_title('voxel grid from above (x, y in m, base frame)')
+    axes[1].legend(loc='lower right', fontsize=8)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=100)
@@ -106,54 +144,66 @@ def _save_figure(path: Path, frame, grid: torch.Tensor, prediction, scene) -> No
 
 
 def run(args: argparse.Namespace) -> int:
-    config = load_config(args.config)
+    from gnfactor_ros.sim.cell import SimCell
+    if args.steps < 1:
+        raise ValueError(f'--steps {args.steps}: expected >= 1')
     device = torch.device(args.device)
-    torch.manual_seed(args.seed)
-    timings: dict[str, float] = {}
+    print(replay_shipped_bag(args))
 
-    start = time.perf_counter()
-    frame = render_tabletop(args.width, args.height, seed=args.seed, scene=config.scene)
-    timings['render RGB-D frame'] = time.perf_counter() - start
+    cell = SimCell(render='front')
+    try:
+        cell.reset(args.task, args.variation, args.seed)
+        expert = cell.expert_keyframes()
+        for i, keyframe in enumerate(expert):
+            cell.execute(keyframe, final=i == len(expert) - 1)
+        print(f'expert in the simulated cell: {len(expert)} keyframes, '
+              f'success {cell.success()}')
 
-    intrinsics = CameraIntrinsics.from_matrix(frame.intrinsics, width=args.width,
-                                              height=args.height)
-    start = time.perf_counter()
-    cloud = deproject_depth(frame.depth, intrinsics, frame.camera_to_base, colors=frame.rgb)
-    timings['deproject'] = time.perf_counter() - start
+        policy, described = _policy(args, device)
+        config = policy.config
+        voxelizer = Voxelizer(config.scene, device=device)
+        obs = cell.reset(args.task, args.variation, args.seed)
+        tokens, mask = encode_instruction(args, obs.instruction, config.perceiver.lang_tokens,
+                                          config.perceiver.lang_dim)
+        print(f'policy: {described}; instruction "{obs.instruction}" ({args.language}, '
+              f'{int(mask.sum())} tokens)')
+        policy.reset()
+        timings: dict[str, list[float]] = {}
 
-    voxelizer = Voxelizer(config.scene, device=device)
-    start = time.perf_counter()
-    voxels = voxelizer.voxelize(cloud.points, cloud.colors)
-    timings['voxelize'] = time.perf_counter() - start
+        def timed(stage: str, fn):
+            start = time.perf_counter()
+            value = fn()
+            timings.setdefault(stage, []).append(time.perf_counter() - start)
+            return value
 
-    policy = GNFactorPolicy(config).to(device).eval()
-    tokens, mask = encode_instruction(args, config.perceiver.lang_tokens,
-                                      config.perceiver.lang_dim)
-    obs = PolicyObservation(grid=voxels.grid, lang_tokens=tokens, lang_mask=mask,
-                            gripper_open=True, finger_positions=(0.04, 0.04), step=0)
-    policy.select_action(obs)                                            # warm-up
-    start = time.perf_counter()
-    prediction = policy.select_action(obs)
-    timings['policy select_action'] = time.perf_counter() - start
-
-    n = config.scene.voxel_size
-    print(f'gnfactor demo: config {config.name!r} ({n}^3 voxels), device {device}, '
-          'UNTRAINED weights (seeded): the keyframe shows the pipeline, not a skill')
-    print(f'frame {args.width}x{args.height}: {cloud.points.shape[0]} points, '
-          f'{cloud.num_invalid} invalid depth pixels dropped; {voxels.num_occupied} occupied '
-          f'voxels, {voxels.num_out_of_bounds} points outside the scene bounds')
-    print(f'instruction: {args.instruction!r} ({args.language} encoder, '
-          f'{int(mask.sum())} tokens)')
-    print('predicted keyframe:')
-    print(f'  position (m)     {np.array2string(prediction.position, precision=3)}')
-    print(f'  quaternion xyzw  {np.array2string(prediction.quaternion_xyzw, precision=3)}')
-    print(f'  gripper open     {prediction.gripper_open}')
-    print(f'  ignore collision {prediction.ignore_collision}')
-    print(f'  voxel index      {prediction.discrete.translation_index.tolist()}')
-    print('timing:')
+        front = cell.rig.policy.name
+        for step in range(args.steps):
+            image = obs.images[front]
+            camera = obs.calibration.cameras[front]
+            cloud = timed('deproject', lambda: deproject_depth(
+                image.depth, camera.intrinsics, camera.camera_to_base, colors=image.rgb))
+            voxels = timed('voxelize', lambda: voxelizer.voxelize(cloud.points, cloud.colors))
+            observation = PolicyObservation(
+                grid=voxels.grid, lang_tokens=tokens, lang_mask=mask,
+                gripper_open=obs.gripper_open,
+                finger_positions=tuple(float(f) for f in obs.finger_positions), step=step)
+            prediction = timed('policy', lambda: policy.select_action(observation))
+            if step == 0:
+                _save_figure(args.out / 'demo.png', image.rgb, voxels.grid, prediction,
+                             config.scene)
+            result = timed('plan + execute', lambda: cell.execute(prediction))
+            outcome = 'executed' if result.executed else f'refused ({result.refusal})'
+            print(f'  step {step}: {cloud.points.shape[0]} points ({cloud.num_invalid} invalid '
+                  f'dropped), {voxels.num_occupied} voxels -> keyframe at '
+                  f'{np.round(prediction.position, 3).tolist()} m, gripper '
+                  f'{"open" if prediction.gripper_open else "closed"} -> {outcome}: '
+                  f'{result.message}')
+            obs = result.observation
+        print(f'policy episode success: {cell.success()}')
+    finally:
+        cell.close()
+    print('timing (median per step):')
     for stage, seconds in timings.items():
-        print(f'  {stage:<22} {seconds * 1e3:9.1f} ms')
-    figure = args.out / 'demo.png'
-    _save_figure(figure, frame, voxels.grid, prediction, config.scene)
-    print(f'wrote {figure}')
+        print(f'  {stage:<16} {np.median(seconds) * 1e3:9.1f} ms')
+    print(f'wrote {args.out / "demo.png"}')
     return 0
