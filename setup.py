@@ -1,16 +1,20 @@
 """ament_python package gnfactor_ros: `colcon build` on ROS 2 Jazzy, or `pip install -e .`."""
 
-from glob import glob
+import os
 
 from setuptools import find_packages, setup
 
 PACKAGE = 'gnfactor_ros'
 
 
-def data_folder(folder: str) -> tuple[str, list[str]]:
-    """Install a top-level data folder under share/<package>/<folder> (ament layout)."""
-    files = [path for path in glob(f'{folder}/*') if '.' in path.split('/')[-1]]
-    return (f'share/{PACKAGE}/{folder}', files)
+def data_folder(folder: str) -> list[tuple[str, list[str]]]:
+    """Install a top-level data folder, subfolders included, under share/<package>/ (ament)."""
+    entries = []
+    for directory, _, files in sorted(os.walk(folder)):
+        if files:
+            entries.append((f'share/{PACKAGE}/{directory}',
+                            sorted(os.path.join(directory, name) for name in files)))
+    return entries
 
 
 setup(
@@ -20,8 +24,9 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),
-        data_folder('config'),
-        data_folder('msgs_doc'),
+        *data_folder('config'),
+        *data_folder('msgs_doc'),
+        *data_folder('bags'),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

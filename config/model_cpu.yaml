@@ -17,6 +17,7 @@ encoder:
   channels: [8, 16, 16, 32]
   out_channels: 32
   leaky_relu_slope: 0.02
+  out_kernel_size: 1            # 1x1 conv_out: 0.294M parameters, the paper's 0.3M
 field:
   pe_frequencies: 6
   pe_freq_factor: 1.0

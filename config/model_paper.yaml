@@ -12,6 +12,7 @@ encoder:
   channels: [8, 16, 32, 64]     # 100 -> 50 -> 25 -> 13
   out_channels: 128
   leaky_relu_slope: 0.02
+  out_kernel_size: 1            # 1x1 conv_out: 0.294M parameters, the paper's 0.3M
 field:
   pe_frequencies: 6             # 36-d positional encoding
   pe_freq_factor: 1.0           # official: 1.5

@@ -205,3 +205,12 @@ def test_attention_bad_inputs_raise_naming_the_value():
         Attention(query_dim=8, heads=2, dim_head=4, impl='sdpa')
     with pytest.raises(ValueError, match='heads=0'):
         Attention(query_dim=8, heads=0, dim_head=4)
+
+
+@pytest.mark.parametrize('grid, size', [(20, 100), (8, 40), (3, 7), (5, 5)])
+def test_separable_upsample_equals_torch_trilinear(grid, size):
+    from gnfactor_ros.model.perceiver import trilinear_upsample
+    x = torch.randn(2, 3, grid, grid, grid)
+    expected = torch.nn.functional.interpolate(x, size=(size, size, size), mode='trilinear',
+                                               align_corners=False)
+    assert torch.allclose(trilinear_upsample(x, size), expected, atol=1e-5)

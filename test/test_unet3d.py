@@ -7,7 +7,7 @@ from gnfactor_ros.model.config import EncoderConfig, load_config
 from gnfactor_ros.model.unet3d import count_parameters, VoxelEncoder
 
 PAPER_PARAMS = 0.3e6
-# The paper says "0.3M"; ours is 320,816 (3x3 output conv). 10 % allows for that rounding and
+# The paper says "0.3M"; ours is 294,192 (1x1 output conv). 10 % allows for that rounding and
 # still rejects the official code's ~0.58M or an accidentally doubled block.
 PARAM_TOLERANCE = 0.10
 
@@ -43,14 +43,14 @@ def test_non_cubic_grid_keeps_each_axis() -> None:
 
 def test_paper_parameter_count_near_paper_value() -> None:
     count = count_parameters(_encoder())
-    assert count == 320_816           # the number in the module docstring
+    assert count == 294_192           # the number in the module docstring
     assert abs(count - PAPER_PARAMS) / PAPER_PARAMS < PARAM_TOLERANCE
 
 
 def test_cpu_parameter_count_matches_docstring() -> None:
     config = load_config('cpu')
     encoder = VoxelEncoder(config.encoder, in_channels=config.scene.grid_channels)
-    assert count_parameters(encoder) == 99_312
+    assert count_parameters(encoder) == 92_656
 
 
 def test_channels_last_matches_contiguous() -> None:
@@ -97,3 +97,11 @@ def test_bad_inputs_raise_value_error() -> None:
         encoder(torch.randn(1, 9, 8, 8, 8))
     with pytest.raises(ValueError, match='in_channels=0'):
         VoxelEncoder(EncoderConfig(), in_channels=0)
+
+
+def test_a_3x3_output_conv_is_reachable_by_config() -> None:
+    import dataclasses
+    config = dataclasses.replace(load_config('paper').encoder, out_kernel_size=3)
+    encoder = VoxelEncoder(config, in_channels=10)
+    assert count_parameters(encoder) == 294_192 + 26 * 8 * 128
+    assert encoder(torch.randn(1, 10, 9, 8, 7)).shape == (1, 128, 9, 8, 7)

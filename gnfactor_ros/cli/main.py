@@ -7,6 +7,7 @@ import logging
 import sys
 
 from gnfactor_ros.cli import bench, demo, info, sim
+from gnfactor_ros.runtime import keep_freed_memory
 
 SUBCOMMANDS = {'demo': demo, 'info': info, 'bench': bench, 'sim': sim}
 
@@ -23,6 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    keep_freed_memory()
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format='%(levelname)s %(name)s: %(message)s')
     try:

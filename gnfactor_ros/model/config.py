@@ -26,11 +26,14 @@ class EncoderConfig:
     channels: tuple[int, int, int, int] = (8, 16, 32, 64)
     out_channels: int = 128
     leaky_relu_slope: float = 0.02
+    out_kernel_size: int = 1         # conv_out: 1 matches the paper's 0.3M; 3 = +55 GFLOP
 
     def __post_init__(self) -> None:
         _require(len(self.channels) == 4 and all(c > 0 for c in self.channels),
                  f'encoder.channels={self.channels}: expected 4 positive widths')
         _require(self.out_channels > 0, f'encoder.out_channels={self.out_channels}: expected > 0')
+        _require(self.out_kernel_size in (1, 3),
+                 f'encoder.out_kernel_size={self.out_kernel_size}: expected 1 or 3')
 
 
 @dataclass(frozen=True)

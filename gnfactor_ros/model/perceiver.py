@@ -38,6 +38,35 @@ from gnfactor_ros.model.attention import Attention, GEGLUFeedForward, PreNorm, _
 from gnfactor_ros.model.config import PerceiverConfig
 
 
+def linear_interpolation_matrix(n_in: int, n_out: int, *, device: torch.device,
+                                dtype: torch.dtype) -> torch.Tensor:
+    """(n_out, n_in) weights of 1-D linear upsampling, align_corners=False (torch's rule)."""
+    source = ((torch.arange(n_out, device=device, dtype=torch.float64) + 0.5) * n_in / n_out
+              - 0.5).clamp(min=0.0)                                   # (n_out,)
+    low = source.floor().long().clamp(max=n_in - 1)
+    high = (low + 1).clamp(max=n_in - 1)
+    weight = source - low
+    matrix = torch.zeros(n_out, n_in, device=device, dtype=torch.float64)
+    rows = torch.arange(n_out, device=device)
+    matrix.index_put_((rows, low), 1.0 - weight, accumulate=True)
+    matrix.index_put_((rows, high), weight, accumulate=True)
+    return matrix.to(dtype)
+
+
+def trilinear_upsample(volume: torch.Tensor, size: int) -> torch.Tensor:
+    """F.interpolate(mode='trilinear', align_corners=False) to size^3, as 3 separable matmuls.
+
+    Trilinear interpolation is a product of three 1-D linear maps; applied one axis at a time it
+    is three GEMMs, 3x faster on this CPU than torch's fused kernel at 128 x 20^3 -> 100^3.
+    (B, C, G, G, G) -> (B, C, size, size, size).
+    """
+    g = volume.shape[-1]
+    matrix = linear_interpolation_matrix(g, size, device=volume.device, dtype=volume.dtype)
+    out = torch.matmul(volume, matrix.t())                            # (B, C, G, G, N) along z
+    out = torch.matmul(matrix, out)                                   # (B, C, G, N, N) along y
+    return torch.einsum('xi,bcijk->bcxjk', matrix, out)               # (B, C, N, N, N) along x
+
+
 class PerceiverIO(nn.Module):
     """Perceiver IO: voxel patches + proprio + language in, a voxel feature volume v_PT out."""
 
@@ -156,6 +185,5 @@ class PerceiverIO(nn.Module):
         out = out[:, c.lang_tokens:]                                  # (B, G^3, D)
         out = out.transpose(1, 2).reshape(b, c.token_dim, g, g, g)    # (B, D, G, G, G)
         out = self.out_proj(out)                                      # (B, out, G, G, G)
-        out = F.interpolate(out, size=(n, n, n), mode='trilinear',
-                            align_corners=False)                      # (B, out, N, N, N)
+        out = trilinear_upsample(out, n)                              # (B, out, N, N, N)
         return F.relu(out, inplace=True)                               # fresh tensor: no copy

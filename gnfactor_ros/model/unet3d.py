@@ -17,14 +17,14 @@ the up blocks are ConvTranspose3d(k3, s2, pad 1) told the skip's exact size (`ou
 picks output_padding 0 or 1 per axis, so any N works (100 -> 50 -> 25 -> 13 -> 25 -> 50 -> 100,
 37 -> 19 -> 10 -> 5 -> 10 -> 19 -> 37).
 
-conv_out is a plain Conv3d(c0 -> out, k3, with bias) and NO BatchNorm or activation: v feeds both
-the trilinear field sampler and the Perceiver, and a final LeakyReLU would squash half of every
-channel for no reason (decided here; the paper does not say).
+conv_out is a plain Conv3d(c0 -> out, encoder.out_kernel_size, with bias) and NO BatchNorm or
+activation: v feeds both the trilinear field sampler and the Perceiver, and a final LeakyReLU
+would squash half of every channel for no reason (decided here; the paper does not say).
 
-Parameters at the paper config (channels 8/16/32/64, 10 input channels, 128 out): 320,816 = 0.32M,
-the paper's "0.3M" (the official code's encoder has about 0.58M). With a 1x1 conv_out it would be
-0.294M; the 3x3 output conv is kept because it gives the output layer spatial context at the full
-resolution, where the paper's blocks are all 3x3. CPU config (8/16/16/32 -> 32): 99,312.
+Parameters at the paper config (channels 8/16/32/64, 10 input channels, 128 out, 1x1 conv_out):
+294,192 = the paper's "0.3M" (the official code's encoder has about 0.58M). A 3x3 conv_out gives
+320,816 but costs 55 GFLOP at 100^3, a quarter of the whole policy forward, for context the
+skip-connected 3x3 blocks already provide. CPU config (8/16/16/32 -> 32, 1x1): 92,656.
 """
 
 from __future__ import annotations
@@ -92,7 +92,8 @@ class VoxelEncoder(nn.Module):
         self.conv7 = UpBlock3d(c3, c2, slope=s)
         self.conv9 = UpBlock3d(c2, c1, slope=s)
         self.conv11 = UpBlock3d(c1, c0, slope=s)
-        self.conv_out = nn.Conv3d(c0, config.out_channels, kernel_size=3, padding=1)
+        k = config.out_kernel_size
+        self.conv_out = nn.Conv3d(c0, config.out_channels, kernel_size=k, padding=k // 2)
 
     def forward(self, grid: torch.Tensor) -> torch.Tensor:
         """Encode a voxel grid: (B, C_in, X, Y, Z) -> (B, out_channels, X, Y, Z).

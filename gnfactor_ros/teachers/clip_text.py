@@ -12,7 +12,6 @@ import torch
 
 from gnfactor_ros.core.scene import ConfigError
 from gnfactor_ros.teachers.language import EncodedBatch, LanguageEncoder
-from gnfactor_ros.teachers.loading import load_pretrained
 
 
 class ClipTextEncoder(LanguageEncoder):
@@ -22,18 +21,9 @@ class ClipTextEncoder(LanguageEncoder):
     default_model = 'openai/clip-vit-base-patch32'
 
     def _load(self) -> None:
-        from transformers import AutoTokenizer, CLIPTextModel
+        from transformers import CLIPTextModel
 
-        config = self.config
-        tokenizer_subfolder = (config.subfolder if config.tokenizer_subfolder is None
-                               else config.tokenizer_subfolder)
-        self.tokenizer = load_pretrained(AutoTokenizer.from_pretrained, self.source,
-                                         subfolder=tokenizer_subfolder,
-                                         local_files_only=config.local_files_only)
-        model = load_pretrained(CLIPTextModel.from_pretrained, self.source,
-                                subfolder=config.subfolder,
-                                local_files_only=config.local_files_only)
-        self.model = model.to(self.device).eval().requires_grad_(False)
+        self._load_tokenizer_and_model(CLIPTextModel)
         positions = self.model.config.max_position_embeddings
         if self.max_tokens > positions:
             raise ConfigError(f'language.max_tokens={self.max_tokens}: the CLIP text model '

@@ -17,7 +17,8 @@ import torch
 
 from gnfactor_ros.teachers.cache import EmbeddingCache
 from gnfactor_ros.teachers.config import LanguageEncoderConfig
-from gnfactor_ros.teachers.loading import ModelSource, resolve_device, resolve_source
+from gnfactor_ros.teachers.loading import (load_pretrained, ModelSource, resolve_device,
+                                           resolve_source)
 from gnfactor_ros.teachers.registry import language_class
 
 LOG = logging.getLogger(__name__)
@@ -137,6 +138,20 @@ class LanguageEncoder:
         self._memory[text] = LanguageEmbedding(tokens=tokens, mask=mask, pooled=pooled,
                                                backend=self.backend, model=self.model_name)
         return True
+
+    def _load_tokenizer_and_model(self, model_class: type) -> None:
+        """Set self.tokenizer and self.model (frozen, eval, on self.device) from self.source."""
+        from transformers import AutoTokenizer
+        config = self.config
+        tokenizer_subfolder = (config.subfolder if config.tokenizer_subfolder is None
+                               else config.tokenizer_subfolder)
+        self.tokenizer = load_pretrained(AutoTokenizer.from_pretrained, self.source,
+                                         subfolder=tokenizer_subfolder,
+                                         local_files_only=config.local_files_only)
+        model = load_pretrained(model_class.from_pretrained, self.source,
+                                subfolder=config.subfolder,
+                                local_files_only=config.local_files_only)
+        self.model = model.to(self.device).eval().requires_grad_(False)
 
     def _tokenize(self, tokenizer: object, texts: list[str]) -> dict[str, torch.Tensor]:
         """Pad / truncate to exactly max_tokens (the tokenizer keeps the end token)."""
