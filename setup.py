@@ -35,7 +35,6 @@ setup(
     description='GNFactor keyframe policy, voxelizer, camera ingest and linear-motion executor '
                 'nodes for an xArm7 cell.',
     license='Apache-2.0',
-    tests_require=['pytest'],
     entry_points={
         'console_scripts': [
             'gnfactor = gnfactor_ros.cli.main:main',
