@@ -71,7 +71,7 @@ def module_table(config: GNFactorConfig, *, forward: bool,
                 policy.render(out.volume, batch)
         for hook in hooks:
             hook.remove()
-    rows = [ModuleInfo(name, count_parameters(m), *shapes.get(name, ('-', '-')))
+    rows = [ModuleInfo(name, count_parameters(m), *shapes.get(name, ('', '')))
             for name, m in modules.items()]
     rows.append(ModuleInfo('total', count_parameters(policy), '', ''))
     return rows
