@@ -1,0 +1,1 @@
+"""Starting the node suite as processes without ros2 launch: commands, environment, profiles."""

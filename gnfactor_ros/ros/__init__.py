@@ -1,0 +1,1 @@
+"""The only place (with nodes/) that imports rclpy and the message packages."""

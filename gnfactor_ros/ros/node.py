@@ -1,0 +1,166 @@
+"""SuiteNode: the shell every gnfactor_ros node shares, and `run_node`, every node's main().
+
+- Parameters: each field of the node's config dataclass (gnfactor_ros.suite.params) is declared
+  with its description and the default of config/<node>.yaml; the values it ends up with (file,
+  --params-file, -p) build the config, validated by the dataclass.
+- Messages travel as CDR bytes (`raw=True` subscriptions, publishing bytes) and are
+  (de)serialized through rosbags' Jazzy typestore, so the node's logic in gnfactor_ros.suite gets
+  the same message objects as the bag tools and tests, without rclpy (see data/messages.py).
+- A bad message never kills a node: `Rejected(cause, text)` or ValueError from the logic is
+  counted per cause on /diagnostics and logged at most once per cause per `LOG_EVERY_S`.
+  Any other exception in a callback is logged with its traceback, counted as
+  'internal_error', and the node carries on.
+"""
+
+from __future__ import annotations
+
+import importlib
+import signal
+import time
+import traceback
+from typing import Any, Callable, TypeVar
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+
+from gnfactor_ros.data import messages
+from gnfactor_ros.ros import qos as qos_profiles
+from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, Health
+from gnfactor_ros.suite.params import build_config, description, field_types, node_defaults
+from gnfactor_ros.suite.protocol import DIAGNOSTICS
+from gnfactor_ros.suite.rejection import Rejected
+
+C = TypeVar('C')
+LOG_EVERY_S = 2.0
+
+
+def message_class(msgtype: str) -> type:
+    """rclpy's class for 'pkg/msg/Name'."""
+    package, _, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{package}.msg'), name)
+
+
+class StartupError(RuntimeError):
+    """A node cannot start (missing checkpoint, bad parameter): one clear line, exit code 1."""
+
+
+class SuiteNode(Node):
+    """rclpy Node + config from parameters + raw typestore I/O + throttled rejection + health."""
+
+    def __init__(self, node_name: str, config_cls: type[C], *,
+                 diagnostics_period_s: float = 1.0) -> None:
+        super().__init__(node_name)
+        self.health = Health(self.get_name())
+        self._last_log: dict[str, float] = {}
+        self._suppressed: dict[str, int] = {}
+        self.exit_code: int | None = None
+        try:
+            self.config = self._declare_config(node_name, config_cls)
+        except (ValueError, FileNotFoundError) as error:
+            raise StartupError(str(error)) from None
+        self._diagnostics = self.raw_publisher(DIAGNOSTICS, DIAGNOSTIC_ARRAY,
+                                               qos_profiles.STATE)
+        self.create_timer(diagnostics_period_s, self.publish_diagnostics)
+
+    # -- parameters --------------------------------------------------------------------------
+    def _declare_config(self, node_name: str, config_cls: type[C]) -> C:
+        defaults = node_defaults(node_name)
+        values: dict[str, Any] = {}
+        for name in field_types(config_cls):
+            if name not in defaults:
+                raise ValueError(f'config/{node_name}.yaml has no parameter {name!r} '
+                                 f'({config_cls.__name__} needs it)')
+            default = defaults[name]
+            descriptor = ParameterDescriptor(description=description(config_cls, name),
+                                             dynamic_typing=True)
+            # dynamic_typing: `-p rate:=2` arrives as an int for a float field, and [] has no
+            # inferable type; build_config coerces and checks against the dataclass instead.
+            value = self.declare_parameter(name, default, descriptor).value
+            values[name] = list(value) if isinstance(value, (list, tuple)) else value
+        return build_config(config_cls, values)
+
+    # -- messages ----------------------------------------------------------------------------
+    def raw_publisher(self, topic: str, msgtype: str,
+                      qos: QoSProfile) -> Callable[[object], None]:
+        """A publish(msg) for rosbags message objects of `msgtype`."""
+        publisher = self.create_publisher(message_class(msgtype), topic, qos)
+
+        def publish(msg: object) -> None:
+            publisher.publish(messages.serialize(msg))
+        publish.publisher = publisher
+        return publish
+
+    def raw_subscription(self, topic: str, msgtype: str, qos: QoSProfile,
+                         callback: Callable[[object], None]) -> object:
+        """Subscribe with `callback(msg)` on rosbags message objects; bad input is rejected."""
+        def on_raw(raw: bytes) -> None:
+            try:
+                msg = messages.deserialize(raw, msgtype)
+            except Exception as error:        # noqa: BLE001 - any decoding failure is bad input
+                self.reject('undecodable', f'{topic}: cannot deserialize {msgtype}: {error}')
+                return
+            self.guarded(callback, msg, where=topic)
+        return self.create_subscription(message_class(msgtype), topic, on_raw, qos, raw=True)
+
+    def guarded(self, callback: Callable[..., None], *args: object, where: str = '') -> None:
+        """Run a callback; rejections are counted, anything else is logged and counted."""
+        try:
+            callback(*args)
+        except Rejected as rejected:
+            self.reject(rejected.cause, f'{where}: {rejected}')
+        except ValueError as error:
+            self.reject('invalid', f'{where}: {error}')
+        except Exception:                     # noqa: BLE001 - a node never dies on one input
+            self.reject('internal_error', f'{where}: {traceback.format_exc()}')
+
+    def reject(self, cause: str, text: str) -> None:
+        """Count a rejected input and log it, at most once per cause every LOG_EVERY_S."""
+        self.health.reject(cause)
+        now = time.monotonic()
+        if now - self._last_log.get(cause, -1e9) < LOG_EVERY_S:
+            self._suppressed[cause] = self._suppressed.get(cause, 0) + 1
+            return
+        self._last_log[cause] = now
+        more = self._suppressed.pop(cause, 0)
+        suffix = f' (+{more} more of {cause!r} since the last log)' if more else ''
+        self.get_logger().warning(f'rejected [{cause}] {text}{suffix}')
+
+    def publish_diagnostics(self) -> None:
+        self._diagnostics(self.health.diagnostic_array(self.now_ns()))
+
+    def now_ns(self) -> int:
+        return int(self.get_clock().now().nanoseconds)
+
+    def request_exit(self, code: int = 0) -> None:
+        """Ask run_node to stop spinning and exit with `code` (e.g. all episodes done)."""
+        self.exit_code = code
+
+
+def run_node(factory: Callable[[], SuiteNode], args: list[str] | None = None) -> int:
+    """main() of every node: init, spin until Ctrl-C / SIGTERM / request_exit, shut down in
+    the order rclpy needs (executor, node, context), return the exit code."""
+    rclpy.init(args=args)
+    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+    node = None
+    executor = SingleThreadedExecutor()
+    code = 0
+    try:
+        node = factory()
+        executor.add_node(node)
+        while rclpy.ok() and node.exit_code is None:
+            executor.spin_once(timeout_sec=0.1)
+        code = node.exit_code or 0
+    except StartupError as error:
+        rclpy.logging.get_logger('gnfactor_ros').fatal(f'cannot start: {error}')
+        code = 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = 0
+    finally:
+        executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
