@@ -5,6 +5,9 @@ import os
 from setuptools import find_packages, setup
 
 PACKAGE = 'gnfactor_ros'
+# One executable per node (`ros2 run gnfactor_ros <node>`), all in gnfactor_ros/nodes/.
+NODES = ('camera_ingest', 'voxelizer', 'policy', 'linear_motion_executor', 'xarm7_sim',
+         'bag_play', 'bag_record', 'suite_monitor')
 
 
 def data_folder(folder: str) -> list[tuple[str, list[str]]]:
@@ -27,6 +30,7 @@ setup(
         *data_folder('config'),
         *data_folder('msgs_doc'),
         *data_folder('bags'),
+        *data_folder('launch'),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -38,6 +42,7 @@ setup(
     entry_points={
         'console_scripts': [
             'gnfactor = gnfactor_ros.cli.main:main',
+            *(f'{node} = gnfactor_ros.nodes.{node}:main' for node in NODES),
         ],
     },
 )

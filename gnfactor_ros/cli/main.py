@@ -6,10 +6,10 @@ import argparse
 import logging
 import sys
 
-from gnfactor_ros.cli import bench, demo, info, sim
+from gnfactor_ros.cli import bench, demo, info, launch, sim
 from gnfactor_ros.runtime import keep_freed_memory
 
-SUBCOMMANDS = {'demo': demo, 'info': info, 'bench': bench, 'sim': sim}
+SUBCOMMANDS = {'launch': launch, 'demo': demo, 'info': info, 'bench': bench, 'sim': sim}
 
 
 def build_parser() -> argparse.ArgumentParser:

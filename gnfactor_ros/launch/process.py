@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any, Callable, TextIO
 
 NODES = ('camera_ingest', 'voxelizer', 'policy', 'linear_motion_executor', 'xarm7_sim',
-         'bag_play', 'bag_record')
+         'bag_play', 'bag_record', 'suite_monitor')
 
 
 def _param_text(value: Any) -> str:

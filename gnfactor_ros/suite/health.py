@@ -39,6 +39,7 @@ class Health:
         self._window = window
         self._reported_rejections = 0
         self.fault = ''                     # a standing problem ('joint states stale'), or ''
+        self.info: dict[str, str] = {}      # static facts shown as-is ('untrained': 'true')
 
     def reject(self, cause: str) -> int:
         """Count one rejected input; returns how many of this cause so far."""
@@ -69,7 +70,8 @@ class Health:
 
     def values(self) -> dict[str, str]:
         """Every counter and latency as strings (DiagnosticStatus key/values)."""
-        out = {f'rejected.{k}': str(v) for k, v in sorted(self.rejected.items())}
+        out = dict(self.info)
+        out.update({f'rejected.{k}': str(v) for k, v in sorted(self.rejected.items())})
         out.update({k: str(v) for k, v in sorted(self.counts.items())})
         for stage in self.stages():
             s = self.stats(stage)

@@ -1,0 +1,19 @@
+# gnfactor launch replay: the shipped demo bags drive the suite open loop. suite_monitor asks the
+# policy for every demo step at the demo's own step frames and scores the predicted keyframes
+# against the demo's keyframes; the run ends by itself after the last bag.
+description: shipped demo bags drive ingest -> voxelizer -> policy open loop; keyframes scored
+until: suite_monitor
+nodes:
+  suite_monitor: {mode: replay, bag: bags}
+  camera_ingest: {}
+  voxelizer: {}
+  policy: {trigger: step_request}
+  bag_play:
+    bag: bags
+    restamp: true                  # stamps are 'now': latencies measured, staleness checked
+    start_delay_s: 6.0             # the policy loads its model and language encoder first
+    pause_between_bags_s: 1.0
+    topics: [/front/color/image_raw, /front/color/camera_info,
+             /front/aligned_depth_to_color/image_raw, /front/aligned_depth_to_color/camera_info,
+             /instruction, /calibration, /xarm/joint_states, /xarm/gripper_states,
+             /xarm/tcp_pose]

@@ -1,0 +1,56 @@
+"""`gnfactor launch PROFILE`: start the node suite (replay, sim or real) and summarize the run."""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+import yaml
+
+from gnfactor_ros.launch.launcher import Launcher
+from gnfactor_ros.launch.profiles import load_profile, PROFILES
+from gnfactor_ros.launch.summary import format_summary
+
+HELP = ('start the node suite as separate processes: replay (a shipped bag drives it open loop), '
+        'sim (closed loop on the simulated cell) or real (cameras and arm from outside)')
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('profile', help=f'one of {", ".join(PROFILES)}, or a profile .yaml')
+    parser.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',
+                        help='override a node parameter (repeatable), e.g. policy.device=cuda')
+    parser.add_argument('--bag', help='replay: the bag or folder of bags to play '
+                                      '(default: the shipped bags/)')
+    parser.add_argument('--checkpoint', help='policy checkpoint (default: config/policy.yaml)')
+    parser.add_argument('--out', type=Path, default=Path('runs/launch'),
+                        help='run folder: summary.yaml and the nodes\' ROS logs')
+    parser.add_argument('--domain-id', type=int,
+                        default=int(os.environ.get('ROS_DOMAIN_ID', '0')),
+                        help='ROS_DOMAIN_ID of the run (default: $ROS_DOMAIN_ID or 0)')
+    parser.add_argument('--timeout', type=float, default=None,
+                        help='stop everything after this many seconds (default: none)')
+
+
+def run(args: argparse.Namespace) -> int:
+    overrides = list(args.set)
+    profile = load_profile(args.profile)
+    if args.bag:
+        overrides += [f'{node}.bag={args.bag}' for node in ('bag_play', 'suite_monitor')
+                      if node in profile.nodes]
+    if args.checkpoint:
+        overrides.append(f'policy.checkpoint={args.checkpoint}')
+    summary_path = args.out.resolve() / 'summary.yaml'
+    if 'suite_monitor' in profile.nodes:
+        overrides.append(f'suite_monitor.summary_path={summary_path}')
+    profile = load_profile(args.profile, overrides)
+    if summary_path.exists():
+        summary_path.unlink()
+    launcher = Launcher(profile, domain_id=args.domain_id, log_dir=args.out.resolve() / 'ros')
+    print(f'[launch] profile {profile.name}: {profile.description}', flush=True)
+    launcher.start()
+    result = launcher.supervise(timeout_s=args.timeout)
+    if summary_path.is_file():
+        print(format_summary(yaml.safe_load(summary_path.read_text())), flush=True)
+        print(f'[launch] summary: {summary_path}', flush=True)
+    return result.exit_code

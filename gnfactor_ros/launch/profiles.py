@@ -1,0 +1,72 @@
+"""Launch profiles: which nodes a run starts, with which parameter overrides, and when it ends.
+
+A profile is config/launch/<name>.yaml (the same file launch/gnfactor.launch.py reads on a real
+ROS 2 install):
+
+    description: one line shown by `gnfactor launch --help`
+    until: suite_monitor        # the run ends when this node exits ('' = run until Ctrl-C)
+    nodes:                      # started in this order
+      bag_play: {bag: bags, restamp: true}
+      camera_ingest: {max_age_s: 0.0}
+      ...
+
+Each node also reads its own config/<node>.yaml; the profile only overrides. `--set
+node.param=value` on the command line overrides the profile (values parsed as YAML).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from gnfactor_ros.launch.process import NODES
+from gnfactor_ros.paths import config_dir
+
+PROFILES = ('replay', 'sim', 'real')
+
+
+@dataclass(frozen=True)
+class Profile:
+    name: str
+    description: str
+    until: str
+    nodes: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        unknown = sorted(set(self.nodes) - set(NODES))
+        if unknown:
+            raise ValueError(f'profile {self.name!r}: unknown nodes {unknown}, expected some '
+                             f'of {list(NODES)}')
+        if self.until and self.until not in self.nodes:
+            raise ValueError(f'profile {self.name!r}: until={self.until!r} is not one of its '
+                             f'nodes {list(self.nodes)}')
+
+
+def profile_path(name: str) -> Path:
+    path = Path(name)
+    if path.suffix in ('.yaml', '.yml') and path.is_file():
+        return path
+    if name not in PROFILES:
+        raise ValueError(f'launch profile {name!r}: expected one of {PROFILES} or a .yaml file')
+    return config_dir() / 'launch' / f'{name}.yaml'
+
+
+def load_profile(name: str, overrides: list[str] | tuple[str, ...] = ()) -> Profile:
+    """The profile `name` (or a path to one) with `node.param=value` overrides applied."""
+    path = profile_path(name)
+    data = yaml.safe_load(path.read_text()) or {}
+    nodes = {node: dict(params or {}) for node, params in (data.get('nodes') or {}).items()}
+    for item in overrides:
+        key, sep, value = item.partition('=')
+        node, dot, param = key.partition('.')
+        if not sep or not dot or not param:
+            raise ValueError(f'--set {item!r}: expected node.param=value')
+        if node not in nodes:
+            raise ValueError(f'--set {item!r}: node {node!r} is not in profile '
+                             f'{path.stem!r} (its nodes: {list(nodes)})')
+        nodes[node][param] = yaml.safe_load(value)
+    return Profile(name=path.stem, description=str(data.get('description', '')),
+                   until=str(data.get('until') or ''), nodes=nodes)

@@ -1,0 +1,124 @@
+"""suite_monitor: runs replay episodes from the demo bags, and summarizes any run to a file.
+
+Thin over gnfactor_ros.suite.monitor. In `replay` mode it is the episode runner for the bags that
+bag_play plays (step requests at the demo's own step frames) and scores the policy's keyframes
+against the demo's; it exits by itself `finish_grace_s` after bag_play reports done. In `sim`
+and `live` mode it only listens. The summary (YAML) is rewritten every second and on exit.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+from gnfactor_ros.core.action_coding import ActionCoder
+from gnfactor_ros.data import messages, topics
+from gnfactor_ros.model.config import load_config
+from gnfactor_ros.ros import qos
+from gnfactor_ros.ros.node import run_node, StartupError, SuiteNode
+from gnfactor_ros.suite import protocol
+from gnfactor_ros.suite.bag_play import bag_sequence, resolve_bag
+from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, diagnostic_values
+from gnfactor_ros.suite.monitor import demo_episode, ReplayScorer, RunBook
+from gnfactor_ros.suite.params import param
+
+MODES = ('replay', 'sim', 'live')
+
+
+@dataclass(frozen=True)
+class SuiteMonitorConfig:
+    mode: str = param('replay: score the bags bag_play plays; sim / live: only summarize')
+    bag: str = param('replay: the bag or folder of bags bag_play plays (same value)')
+    model_config: str = param('model config whose scene bounds and rotation bins score poses')
+    summary_path: str = param('where the YAML summary is written (rewritten every second)')
+    finish_grace_s: float = param('replay: seconds to wait after bag_play is done, then exit')
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f'suite_monitor mode={self.mode!r}: expected one of {MODES}')
+        if not self.finish_grace_s >= 0:
+            raise ValueError(f'finish_grace_s={self.finish_grace_s}: expected >= 0')
+
+
+class SuiteMonitor(SuiteNode):
+    def __init__(self) -> None:
+        super().__init__('suite_monitor', SuiteMonitorConfig)
+        cfg = self.config
+        self.book = RunBook(cfg.mode)
+        self.scorer = None
+        if cfg.mode == 'replay':
+            try:
+                paths = bag_sequence(resolve_bag(cfg.bag))
+                demos = [demo_episode(path) for path in paths]
+            except (ValueError, FileNotFoundError) as error:
+                raise StartupError(f'replay bags {cfg.bag!r}: {error}') from None
+            scene = load_config(cfg.model_config).scene
+            self.scorer = ReplayScorer(demos, ActionCoder(scene))
+            self.get_logger().info(f'replay: {len(demos)} demo bags, '
+                                   f'{sum(len(d.steps) for d in demos)} keyframe steps')
+        self._request = self.raw_publisher(protocol.STEP_REQUEST, messages.STRING, qos.LATCHED)
+        self._done_at: float | None = None
+        self.raw_subscription(protocol.KEYFRAME, messages.JOINT_STATE, qos.STATE,
+                              self._on_keyframe)
+        self.raw_subscription(protocol.DIAGNOSTICS, DIAGNOSTIC_ARRAY, qos.STATE,
+                              lambda m: self.book.on_diagnostics(diagnostic_values(m)))
+        self.raw_subscription(protocol.MOTION_STATUS, messages.STRING, qos.LATCHED,
+                              self._on_motion_status)
+        self.raw_subscription(topics.EPISODE, messages.STRING, qos.LATCHED,
+                              lambda m: self.book.on_sim_episode(m.data))
+        self.raw_subscription(protocol.BAG_PLAY_STATUS, messages.STRING, qos.LATCHED,
+                              self._on_bag_status)
+        self.create_timer(1.0, self._tick)
+
+    def _on_keyframe(self, msg: object) -> None:
+        keyframe = protocol.KeyframeCommand.from_msg(msg)
+        self.book.on_keyframe(keyframe, self.now_ns())
+        if self.scorer is not None:
+            self._send(self.scorer.on_keyframe(keyframe))
+
+    def _on_motion_status(self, msg: object) -> None:
+        status = protocol.MotionStatus.from_msg(msg)
+        self.book.on_motion_status(status.state, status.reason)
+
+    def _on_bag_status(self, msg: object) -> None:
+        status = yaml.safe_load(msg.data)
+        if not isinstance(status, dict):
+            raise ValueError(f'bag_play status {msg.data[:80]!r}: expected a YAML mapping')
+        if self.scorer is not None:
+            self._send(self.scorer.on_bag_status(status))
+        if status.get('state') == 'done' and self._done_at is None:
+            self._done_at = self.get_clock().now().nanoseconds / 1e9
+
+    def _send(self, requests: list[protocol.StepRequest]) -> None:
+        for request in requests:
+            self._request(request.to_msg())
+
+    def _tick(self) -> None:
+        self.write_summary()
+        if self._done_at is not None and self.config.mode == 'replay':
+            if self.get_clock().now().nanoseconds / 1e9 - self._done_at >= \
+                    self.config.finish_grace_s:
+                self.get_logger().info(f'bag_play done: summary in {self.config.summary_path}')
+                self.request_exit(0)
+
+    def write_summary(self) -> None:
+        path = Path(self.config.summary_path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        text = yaml.safe_dump(self.book.summary(self.scorer), sort_keys=False)
+        path.with_suffix('.tmp').write_text(text)
+        path.with_suffix('.tmp').replace(path)          # readers never see half a file
+
+    def destroy_node(self) -> None:
+        self.write_summary()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(SuiteMonitor, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

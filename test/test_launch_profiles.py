@@ -1,0 +1,75 @@
+"""Launch profiles, the replay scorer and the run summary (no processes here)."""
+
+import numpy as np
+import pytest
+
+from gnfactor_ros.core.action_coding import ActionCoder
+from gnfactor_ros.launch.profiles import load_profile, PROFILES
+from gnfactor_ros.launch.summary import format_summary
+from gnfactor_ros.model.config import load_config
+from gnfactor_ros.paths import share_dir
+from gnfactor_ros.suite.monitor import demo_episode, ReplayScorer, RunBook
+from gnfactor_ros.suite.params import node_defaults
+from gnfactor_ros.suite.protocol import KeyframeCommand
+
+BAG = share_dir('bags') / 'push_button_v00_s0000'
+
+
+@pytest.mark.parametrize('name', PROFILES)
+def test_every_profile_loads_and_only_overrides_declared_parameters(name):
+    profile = load_profile(name)
+    assert profile.nodes
+    for node, params in profile.nodes.items():
+        unknown = set(params) - set(node_defaults(node))
+        assert not unknown, f'{name}: {node} has no parameters {unknown}'
+
+
+def test_overrides_apply_and_bad_ones_name_the_problem():
+    profile = load_profile('replay', ['policy.device=cuda', 'bag_play.rate=2'])
+    assert profile.nodes['policy']['device'] == 'cuda' and profile.nodes['bag_play']['rate'] == 2
+    with pytest.raises(ValueError, match="node 'planner' is not in profile"):
+        load_profile('replay', ['planner.rate=1'])
+    with pytest.raises(ValueError, match='expected node.param=value'):
+        load_profile('replay', ['policy'])
+    with pytest.raises(ValueError, match="launch profile 'moon'"):
+        load_profile('moon')
+
+
+def _answer(demo, step, *, shift=0.0, episode=0):
+    target = demo.steps[step]
+    return KeyframeCommand(episode, step, target.position + np.array([shift, 0, 0]),
+                           target.quaternion_xyzw, target.gripper_open, False, 0)
+
+
+def test_replay_scorer_requests_each_demo_step_and_scores_answers():
+    demo = demo_episode(BAG)
+    assert len(demo.steps) == 4 and demo.instruction == 'push the red button'
+    scorer = ReplayScorer([demo], ActionCoder(load_config('cpu').scene))
+    (first,) = scorer.on_bag_status({'state': 'playing', 'index': 0, 'offset_ns': 1000})
+    assert (first.episode, first.step) == (0, 0)
+    assert first.observe_after_ns == demo.steps[0].observe_after_ns + 1000
+    assert scorer.on_bag_status({'state': 'playing', 'index': 0}) == []   # no repeat
+    (second,) = scorer.on_keyframe(_answer(demo, 0))
+    assert second.step == 1 and second.observe_after_ns > first.observe_after_ns
+    assert scorer.on_keyframe(_answer(demo, 0, shift=0.5)) == []          # answered already
+    assert scorer.on_keyframe(_answer(demo, 1, episode=7)) == []          # another episode
+    scorer.on_keyframe(_answer(demo, 1, shift=0.05))
+    summary = scorer.summary()
+    assert summary['steps_answered'] == 2 and summary['steps_expected'] == 4
+    row = summary['all']
+    assert row['translation_cm_median'] == pytest.approx(2.5)
+    assert row['rotation_accuracy'] == 1.0 and row['gripper_accuracy'] == 1.0
+
+
+def test_summary_says_plainly_when_the_model_is_untrained():
+    book = RunBook('replay')
+    book.on_diagnostics({'gnfactor_ros: policy': {'untrained': 'true',
+                                                   'latency.predict.median_ms': '71.5'}})
+    book.on_keyframe(KeyframeCommand(0, 0, np.zeros(3), np.array([0, 0, 0, 1.0]), True, False,
+                                     1_000_000), 51_000_000)
+    summary = book.summary(None)
+    assert summary['model'].startswith('UNTRAINED')
+    assert summary['end_to_end_ms']['median'] == 50.0
+    assert summary['stages_ms'] == {'policy.predict': 71.5}
+    text = format_summary(summary)
+    assert 'The model is untrained' in text and '| policy.predict | 71.5 |' in text
