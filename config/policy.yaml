@@ -1,0 +1,12 @@
+# policy: voxel grid + gripper state + instruction -> /gnfactor/keyframe (+ pose, Q-map markers).
+policy:
+  ros__parameters:
+    checkpoint: ''              # '' = UNTRAINED random weights from model_config (warned loudly)
+    model_config: cpu           # must match the checkpoint's grid and the voxelizer's
+    device: cpu                 # or cuda when available
+    trigger: step_request       # step_request | every_frame
+    top_k: 20
+    torch_threads: 0            # 0 = torch default
+    language_model: ''          # '' = the backend's default (MiniLM for cpu, CLIP for paper)
+    seed: 0
+    process_period_s: 0.01

@@ -1,0 +1,56 @@
+"""camera_ingest: RGB-D frames of one camera -> a coloured point cloud in the robot base frame.
+
+Thin over gnfactor_ros.suite.camera_ingest. Subscribes /<camera>/color/image_raw,
+/<camera>/aligned_depth_to_color/image_raw and its camera_info (sensor QoS) and the latched
+/calibration; publishes /gnfactor/front/points (sensor_msgs/PointCloud2, frame base, stamped
+with the colour image). Callbacks only validate and store; a timer processes the newest
+synchronized frame, so a slow ingest drops old frames (counted) instead of queueing them.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from gnfactor_ros.data import messages, topics
+from gnfactor_ros.data.clouds import POINT_CLOUD2
+from gnfactor_ros.ros import qos
+from gnfactor_ros.ros.node import run_node, StartupError, SuiteNode
+from gnfactor_ros.suite.camera_ingest import CameraIngest, CameraIngestConfig
+from gnfactor_ros.suite.protocol import POINTS
+
+
+class CameraIngestNode(SuiteNode):
+    def __init__(self) -> None:
+        super().__init__('camera_ingest', CameraIngestConfig)
+        cfg = self.config
+        try:
+            self.ingest = CameraIngest(cfg, self.health)
+        except (ValueError, FileNotFoundError) as error:
+            raise StartupError(str(error)) from None
+        self._points = self.raw_publisher(POINTS, POINT_CLOUD2, qos.SENSOR)
+        camera = cfg.camera
+        self.raw_subscription(topics.color_topic(camera), messages.IMAGE, qos.SENSOR,
+                              lambda m: self.ingest.on_color(m, self.now_ns()))
+        self.raw_subscription(topics.depth_topic(camera), messages.IMAGE, qos.SENSOR,
+                              lambda m: self.ingest.on_depth(m, self.now_ns()))
+        self.raw_subscription(topics.depth_info_topic(camera), messages.CAMERA_INFO, qos.SENSOR,
+                              self.ingest.on_camera_info)
+        self.raw_subscription(topics.CALIBRATION, messages.STRING, qos.LATCHED,
+                              self.ingest.on_calibration)
+        self.create_timer(cfg.process_period_s,
+                          lambda: self.guarded(self._process, where='sync'))
+        source = cfg.calibration_file or topics.CALIBRATION
+        self.get_logger().info(f'camera {camera!r} -> {POINTS}, calibration from {source}')
+
+    def _process(self) -> None:
+        cloud = self.ingest.step()
+        if cloud is not None:
+            self._points(cloud)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(CameraIngestNode, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

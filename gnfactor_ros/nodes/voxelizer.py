@@ -1,0 +1,45 @@
+"""voxelizer: the base-frame cloud -> the policy's (10, N, N, N) voxel grid, as a PointCloud2.
+
+Thin over gnfactor_ros.suite.voxelizer_node. Subscribes /gnfactor/front/points, publishes
+/gnfactor/voxel_grid (occupied voxels, same stamp, frame base; gnfactor_ros.data.clouds) over
+the scene of `model_config`. Latest cloud only: superseded clouds count as frames_dropped.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from gnfactor_ros.data.clouds import POINT_CLOUD2
+from gnfactor_ros.ros import qos
+from gnfactor_ros.ros.node import run_node, StartupError, SuiteNode
+from gnfactor_ros.suite.protocol import POINTS, VOXEL_GRID
+from gnfactor_ros.suite.voxelizer_node import VoxelizerConfig, VoxelizerStage
+
+
+class VoxelizerNode(SuiteNode):
+    def __init__(self) -> None:
+        super().__init__('voxelizer', VoxelizerConfig)
+        try:
+            self.stage = VoxelizerStage(self.config, self.health)
+        except (ValueError, FileNotFoundError) as error:
+            raise StartupError(str(error)) from None
+        self._grid = self.raw_publisher(VOXEL_GRID, POINT_CLOUD2, qos.SENSOR)
+        self.raw_subscription(POINTS, POINT_CLOUD2, qos.SENSOR, self.stage.on_cloud)
+        self.create_timer(self.config.process_period_s,
+                          lambda: self.guarded(self._process, where=POINTS))
+        scene = self.stage.scene
+        self.get_logger().info(f'{POINTS} -> {VOXEL_GRID}: {scene.voxel_size}^3 voxels over '
+                               f'{scene.bounds_min}..{scene.bounds_max} ({scene.channel_order})')
+
+    def _process(self) -> None:
+        grid = self.stage.step()
+        if grid is not None:
+            self._grid(grid)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(VoxelizerNode, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

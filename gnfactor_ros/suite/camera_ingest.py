@@ -1,0 +1,257 @@
+"""camera_ingest's logic: colour + aligned depth + camera_info -> one base-frame cloud.
+
+message_filters is not available as a wheel, so the approximate-time sync is here: colour and
+depth frames are buffered (a few each); `step()` pairs the NEWEST colour frame that has a depth
+frame within `sync_tolerance_s` and deprojects it with the latest camera_info's K and the
+calibration's camera_to_base. Older colour frames still waiting are superseded and counted as
+'frames_dropped': a slow ingest loses old frames, it never queues them. A colour frame whose
+depth partner can no longer arrive (the depth stream has moved past it) is rejected
+'stamps_apart'.
+
+Every message is validated as it arrives and refused with a Rejected cause (counted by the
+node on /diagnostics): bad_encoding, size_mismatch, empty_depth, nan_depth, zero_camera_info,
+bad_camera_info, future_stamp, stale_frame; a pair is refused for missing_camera_info,
+size_mismatch (colour vs depth vs camera_info) and no_calibration.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from gnfactor_ros.core.camera import (CameraIntrinsics, deproject_depth,
+                                      depth_from_millimetres)
+from gnfactor_ros.data import messages
+from gnfactor_ros.data.calibration import Calibration, CameraCalibration
+from gnfactor_ros.data.clouds import points_to_cloud
+from gnfactor_ros.suite.health import Health
+from gnfactor_ros.suite.params import param
+from gnfactor_ros.suite.rejection import Rejected
+
+LOG = logging.getLogger(__name__)
+BUFFER = 6                       # frames kept per stream while waiting for a partner
+COLOUR_ENCODINGS = ('rgb8', 'bgr8')
+DEPTH_ENCODINGS = ('16UC1', 'mono16', '32FC1')
+_BYTES = {'rgb8': 3, 'bgr8': 3, '16UC1': 2, 'mono16': 2, '32FC1': 4}
+
+
+@dataclass(frozen=True)
+class CameraIngestConfig:
+    camera: str = param('camera name: topics /<camera>/color/... and the calibration entry')
+    sync_tolerance_s: float = param('colour and depth stamps closer than this form a frame')
+    max_future_s: float = param('reject frames stamped more than this ahead of now')
+    max_age_s: float = param('reject frames older than this (0 = never: replayed bags)')
+    min_depth_m: float = param('closer depth readings are dropped (no return / noise)')
+    max_depth_m: float = param('farther depth readings are dropped')
+    calibration_file: str = param("calibration YAML of a real cell ('' = the /calibration topic)")
+    process_period_s: float = param('how often the latest synchronized frame is processed')
+
+    def __post_init__(self) -> None:
+        if not self.camera or '/' in self.camera:
+            raise ValueError(f'camera={self.camera!r}: expected a camera name such as "front"')
+        for name in ('sync_tolerance_s', 'max_future_s', 'max_age_s'):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f'{name}={getattr(self, name)}: expected >= 0')
+        if not 0 < self.min_depth_m < self.max_depth_m:
+            raise ValueError(f'min_depth_m={self.min_depth_m}, max_depth_m={self.max_depth_m}:'
+                             ' expected 0 < min < max')
+        if not self.process_period_s > 0:
+            raise ValueError(f'process_period_s={self.process_period_s}: expected > 0')
+
+
+@dataclass(frozen=True)
+class _Frame:
+    stamp_ns: int
+    pixels: np.ndarray            # colour (H, W, 3) uint8 RGB, or depth (H, W) float32 metres
+    frame_id: str
+
+
+def _check_size(msg: object, what: str, encodings: tuple[str, ...]) -> None:
+    if msg.encoding not in encodings:
+        raise Rejected('bad_encoding', f'{what} encoding {msg.encoding!r}: expected one of '
+                       f'{list(encodings)}')
+    row = int(msg.width) * _BYTES[msg.encoding]
+    size = len(msg.data)
+    if msg.width <= 0 or msg.height <= 0 or msg.step < row or size != msg.step * msg.height:
+        raise Rejected('size_mismatch', f'{what} {msg.width}x{msg.height} {msg.encoding}: step '
+                       f'{msg.step}, {size} data bytes; expected step >= {row} and '
+                       f'step * height = {msg.step * msg.height} bytes')
+
+
+def colour_pixels(msg: object) -> np.ndarray:
+    """(H, W, 3) uint8 RGB of an rgb8 / bgr8 image (Rejected when malformed)."""
+    _check_size(msg, 'colour image', COLOUR_ENCODINGS)
+    rgb = messages.image_array(msg)
+    return rgb[..., ::-1].copy() if msg.encoding == 'bgr8' else rgb
+
+
+def depth_metres(msg: object) -> np.ndarray:
+    """(H, W) float32 metres of a 16UC1 (mm, 0 = no return) or 32FC1 (m) depth image."""
+    _check_size(msg, 'depth image', DEPTH_ENCODINGS)
+    pixels = messages.image_array(msg)
+    if msg.encoding == '32FC1':
+        depth = pixels.astype(np.float32)
+        if np.isnan(depth).all():
+            raise Rejected('nan_depth', f'32FC1 depth {msg.width}x{msg.height} is all NaN: '
+                           'expected some returns')
+    else:
+        depth = depth_from_millimetres(pixels)
+    if not np.any(np.nan_to_num(depth)):
+        raise Rejected('empty_depth', f'depth {msg.width}x{msg.height} {msg.encoding} is all '
+                       'zero (no return anywhere): expected some returns')
+    return depth
+
+
+def info_intrinsics(msg: object) -> CameraIntrinsics:
+    """The intrinsics of a camera_info (Rejected zero_camera_info / bad_camera_info)."""
+    k = np.asarray(msg.k, dtype=np.float64)
+    if k.shape == (9,) and not np.any(k):
+        raise Rejected('zero_camera_info', f'camera_info K {k.tolist()} is all zero: expected '
+                       'a calibrated camera ([fx, 0, cx, 0, fy, cy, 0, 0, 1])')
+    try:
+        return messages.intrinsics_from_camera_info(msg)
+    except ValueError as error:
+        raise Rejected('bad_camera_info', f'camera_info {msg.width}x{msg.height}: {error}') \
+            from None
+
+
+def load_calibration(path: str | Path, camera: str) -> CameraCalibration:
+    """The camera's entry of a calibration YAML file (FileNotFoundError / ValueError)."""
+    file = Path(path)
+    if not file.is_file():
+        raise FileNotFoundError(f'calibration_file {str(file)!r} does not exist')
+    return _camera_entry(Calibration.from_yaml(file.read_text()), camera, str(file))
+
+
+def _camera_entry(calibration: Calibration, camera: str, where: str) -> CameraCalibration:
+    if camera not in calibration.cameras:
+        raise Rejected('no_calibration', f'{where} has cameras {sorted(calibration.cameras)}, '
+                       f'not the configured camera {camera!r}')
+    return calibration.cameras[camera]
+
+
+class CameraIngest:
+    """Buffers the latest frames, syncs, validates, deprojects; see the module docstring."""
+
+    def __init__(self, config: CameraIngestConfig, health: Health | None = None) -> None:
+        self.config = config
+        self.health = health or Health('camera_ingest')
+        self.calibration: CameraCalibration | None = None
+        self.calibration_source = ''
+        if config.calibration_file:
+            self.calibration = load_calibration(config.calibration_file, config.camera)
+            self.calibration_source = config.calibration_file
+        self._colour: list[_Frame] = []
+        self._depth: list[_Frame] = []
+        self._info: tuple[int, CameraIntrinsics] | None = None
+
+    # -- inputs: validate and store, nothing heavy ------------------------------------------
+    def on_calibration(self, msg: object) -> None:
+        if self.config.calibration_file:
+            LOG.debug('calibration_file %s is set: /calibration ignored',
+                      self.config.calibration_file)
+            return
+        try:
+            calibration = Calibration.from_yaml(msg.data)
+        except ValueError as error:
+            raise Rejected('bad_calibration', f'/calibration: {error}') from None
+        self.calibration = _camera_entry(calibration, self.config.camera, '/calibration')
+        self.calibration_source = '/calibration'
+
+    def on_color(self, msg: object, now_ns: int) -> None:
+        self._check_stamp(msg, now_ns, 'colour image')
+        self._store(self._colour, _Frame(messages.stamp_ns(msg), colour_pixels(msg),
+                                         msg.header.frame_id), count_drop=True)
+
+    def on_depth(self, msg: object, now_ns: int) -> None:
+        self._check_stamp(msg, now_ns, 'depth image')
+        self._store(self._depth, _Frame(messages.stamp_ns(msg), depth_metres(msg),
+                                        msg.header.frame_id), count_drop=False)
+
+    def on_camera_info(self, msg: object) -> None:
+        self._info = (messages.stamp_ns(msg), info_intrinsics(msg))
+
+    def _check_stamp(self, msg: object, now_ns: int, what: str) -> None:
+        stamp = messages.stamp_ns(msg)
+        ahead = (stamp - now_ns) / 1e9
+        if ahead > self.config.max_future_s:
+            raise Rejected('future_stamp', f'{what} stamped {ahead:.3f} s in the future '
+                           f'(stamp {stamp} ns): expected at most max_future_s='
+                           f'{self.config.max_future_s} (clocks out of sync?)')
+        if self.config.max_age_s > 0 and -ahead > self.config.max_age_s:
+            raise Rejected('stale_frame', f'{what} is {-ahead:.3f} s old (stamp {stamp} ns): '
+                           f'expected at most max_age_s={self.config.max_age_s} (replaying a '
+                           'bag? set max_age_s 0)')
+
+    def _store(self, buffer: list[_Frame], frame: _Frame, *, count_drop: bool) -> None:
+        # Arrival order, not stamp order: a replayed bag may jump back in time (every shipped
+        # bag starts at the same epoch), and the newest frame to arrive is the one to use.
+        buffer.append(frame)
+        while len(buffer) > BUFFER:
+            buffer.pop(0)
+            if count_drop:
+                self.health.count('frames_dropped')
+
+    # -- the sync step ---------------------------------------------------------------------
+    def step(self) -> object | None:
+        """The cloud (PointCloud2, base frame) of the newest synchronized frame, or None."""
+        pair = self._pair()
+        if pair is None:
+            return None
+        start = time.perf_counter()
+        colour, depth = pair
+        cloud = self._deproject(colour, depth)
+        self.health.latency('deproject', time.perf_counter() - start)
+        self.health.count('clouds')
+        return cloud
+
+    def _pair(self) -> tuple[_Frame, _Frame] | None:
+        tolerance = int(self.config.sync_tolerance_s * 1e9)
+        for index in range(len(self._colour) - 1, -1, -1):
+            colour = self._colour[index]
+            if not self._depth:
+                break
+            depth = min(self._depth, key=lambda d: abs(d.stamp_ns - colour.stamp_ns))
+            if abs(depth.stamp_ns - colour.stamp_ns) <= tolerance:
+                self.health.count('frames_dropped', index)          # superseded, never used
+                del self._colour[:index + 1]
+                self._depth = [d for d in self._depth if d.stamp_ns > depth.stamp_ns]
+                return colour, depth
+        # No pair: refuse the oldest colour frame the depth stream has already passed.
+        if self._colour and self._depth and \
+                self._depth[-1].stamp_ns > self._colour[0].stamp_ns + tolerance:
+            colour = self._colour.pop(0)
+            nearest = min(self._depth, key=lambda d: abs(d.stamp_ns - colour.stamp_ns))
+            raise Rejected('stamps_apart', f'colour image {colour.stamp_ns} ns has no depth '
+                           f'within sync_tolerance_s={self.config.sync_tolerance_s}: nearest '
+                           f'depth is {(nearest.stamp_ns - colour.stamp_ns) / 1e9:+.3f} s away')
+        return None
+
+    def _deproject(self, colour: _Frame, depth: _Frame) -> object:
+        if colour.pixels.shape[:2] != depth.pixels.shape:
+            raise Rejected('size_mismatch', f'colour {colour.pixels.shape[1]}x'
+                           f'{colour.pixels.shape[0]} vs depth {depth.pixels.shape[1]}x'
+                           f'{depth.pixels.shape[0]}: expected depth aligned to colour')
+        if self._info is None:
+            raise Rejected('missing_camera_info', 'no camera_info received yet on '
+                           f'/{self.config.camera}/aligned_depth_to_color/camera_info')
+        intrinsics = self._info[1]
+        height, width = depth.pixels.shape
+        if (intrinsics.width, intrinsics.height) != (width, height):
+            raise Rejected('size_mismatch', f'camera_info {intrinsics.width}x'
+                           f'{intrinsics.height} vs image {width}x{height}: expected the '
+                           'camera_info of the image stream')
+        if self.calibration is None:
+            raise Rejected('no_calibration', f'no calibration of camera {self.config.camera!r} '
+                           'yet: expected a latched /calibration or a calibration_file')
+        result = deproject_depth(depth.pixels, intrinsics, self.calibration.camera_to_base,
+                                 min_depth=self.config.min_depth_m,
+                                 max_depth=self.config.max_depth_m, colors=colour.pixels)
+        if len(result.points) == 0:
+            raise Rejected('empty_depth', f'frame {colour.stamp_ns} ns: no depth pixel within '
+                           f'[{self.config.min_depth_m}, {self.config.max_depth_m}] m')
+        return points_to_cloud(result.points, result.colors, colour.stamp_ns, 'base')

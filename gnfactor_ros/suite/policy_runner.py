@@ -1,0 +1,294 @@
+"""The policy node's logic: voxel grid + gripper state + instruction -> a keyframe.
+
+Start-up loads the GNFactorPolicy of `checkpoint` (its scene must equal `model_config`'s, the
+voxelizer's grid) or, with `checkpoint: ''`, builds an UNTRAINED policy from `model_config` and
+says so loudly (warning, `untrained: true` on /diagnostics). Acting never renders: the neural
+field is dropped after loading (an untrained policy is built without it), and no 2D teacher is
+built; only the language encoder the model was configured for (MiniLM for cpu, CLIP for paper).
+
+Triggers: 'step_request' answers each StepRequest once with the first grid stamped after
+`observe_after_ns` (a new episode id resets the policy; a repeated (episode, step) is ignored);
+'every_frame' predicts on the latest grid (superseded grids count as 'frames_dropped'), step =
+grids since the instruction. Refusals (Rejected): empty_instruction, no_instruction,
+no_gripper_state, bad_gripper_state, grid_mismatch (a grid made for other bounds).
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from gnfactor_ros.data import messages, topics
+from gnfactor_ros.data.clouds import cloud_to_grid
+from gnfactor_ros.model.batch import PolicyObservation
+from gnfactor_ros.model.checkpoint import CheckpointError, load_checkpoint
+from gnfactor_ros.model.config import GNFactorConfig, load_config
+from gnfactor_ros.model.policy import GNFactorPolicy, PredictedKeyframe
+from gnfactor_ros.suite.health import Health
+from gnfactor_ros.suite.params import param
+from gnfactor_ros.suite.protocol import KeyframeCommand, StepRequest
+from gnfactor_ros.suite.qmap import qmap_markers
+from gnfactor_ros.suite.rejection import Rejected
+from gnfactor_ros.suite.voxelizer_node import resolve_device
+from gnfactor_ros.teachers import build_language_encoder, LanguageEncoder, LanguageEncoderConfig
+
+LOG = logging.getLogger(__name__)
+TRIGGERS = ('step_request', 'every_frame')
+LANGUAGE_BY_DIM = {384: 'minilm', 512: 'clip'}     # perceiver.lang_dim -> encoder backend
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    checkpoint: str = param("checkpoint file ('' = UNTRAINED weights from model_config)")
+    model_config: str = param("model config ('cpu', 'paper' or a path): scene of the grids")
+    device: str = param("torch device: 'cpu' or 'cuda' (when available)")
+    trigger: str = param("'step_request' (answer StepRequests) or 'every_frame'")
+    top_k: int = param('translation voxels shown as Q-map markers')
+    torch_threads: int = param('torch intra-op threads (0 = torch default)')
+    language_model: str = param("language encoder model folder or hub id ('' = default)")
+    seed: int = param('torch seed of the untrained weights')
+    process_period_s: float = param('how often pending grids / requests are looked at')
+
+    def __post_init__(self) -> None:
+        if self.trigger not in TRIGGERS:
+            raise ValueError(f'trigger={self.trigger!r}: expected one of {TRIGGERS}')
+        if self.device.split(':')[0] not in ('cpu', 'cuda'):
+            raise ValueError(f"device={self.device!r}: expected 'cpu' or 'cuda[:n]'")
+        if self.top_k < 1 or self.torch_threads < 0 or not self.process_period_s > 0:
+            raise ValueError(f'top_k={self.top_k}, torch_threads={self.torch_threads}, '
+                             f'process_period_s={self.process_period_s}: expected >= 1, >= 0, '
+                             '> 0')
+
+
+class PolicyStartupError(ValueError):
+    """The policy cannot start: missing checkpoint, grid mismatch, no language model."""
+
+
+@dataclass(frozen=True)
+class PolicyOutputs:
+    keyframe: KeyframeCommand
+    prediction: PredictedKeyframe
+    keyframe_msg: object              # sensor_msgs/JointState on KEYFRAME
+    pose_msg: object                  # geometry_msgs/PoseStamped on KEYFRAME_POSE
+    markers_msg: object               # visualization_msgs/MarkerArray on QMAP_MARKERS
+
+
+def _scene_difference(a: GNFactorConfig, b: GNFactorConfig) -> list[str]:
+    return [f'{f.name} {getattr(a.scene, f.name)} vs {getattr(b.scene, f.name)}'
+            for f in dataclasses.fields(a.scene)
+            if getattr(a.scene, f.name) != getattr(b.scene, f.name)]
+
+
+def build_policy(config: PolicyConfig, device: torch.device) -> tuple[GNFactorPolicy, bool]:
+    """(policy in eval mode without renderer, untrained?) or PolicyStartupError."""
+    expected = load_config(config.model_config)
+    if config.checkpoint:
+        if not Path(config.checkpoint).is_file():
+            raise PolicyStartupError(f'checkpoint {config.checkpoint!r} does not exist: expected '
+                                     "a file written by save_checkpoint (or checkpoint '')")
+        try:
+            policy, info = load_checkpoint(config.checkpoint, device=device)
+        except CheckpointError as error:
+            raise PolicyStartupError(str(error)) from None
+        different = _scene_difference(info.config, expected)
+        if different:
+            raise PolicyStartupError(f'checkpoint {config.checkpoint!r} was trained on another '
+                                     f'grid than model_config {config.model_config!r} (the '
+                                     f'voxelizer\'s): {"; ".join(different)}')
+        untrained = False
+    else:
+        torch.manual_seed(config.seed)
+        # Acting never renders: an untrained policy is built without the neural field at all.
+        policy = GNFactorPolicy(dataclasses.replace(expected, use_neural_field=False))
+        policy.to(device).eval()
+        untrained = True
+        LOG.warning('*** UNTRAINED POLICY *** checkpoint is empty: model_config %r with random '
+                    'weights (seed %d); its keyframes show the pipeline, not a skill',
+                    config.model_config, config.seed)
+    policy.renderer = None            # a loaded field's weights are for training only
+    return policy, untrained
+
+
+class PolicyRunner:
+    """Inputs stored by the node's callbacks; `step(now_ns)` predicts when it should."""
+
+    def __init__(self, config: PolicyConfig, health: Health | None = None, *,
+                 language: LanguageEncoder | None = None) -> None:
+        """language: an already loaded encoder to share (tests); None = build the model's."""
+        self.config = config
+        self.health = health or Health('policy')
+        try:
+            self.device = resolve_device(config.device)
+            if config.torch_threads:
+                torch.set_num_threads(config.torch_threads)
+            self.policy, self.untrained = build_policy(config, self.device)
+            self.model = self.policy.config
+            n = self.model.scene.voxel_size
+            if config.top_k > n ** 3:
+                raise ValueError(f'top_k={config.top_k}: expected at most N^3 = {n ** 3}')
+            self.language = self._language_encoder(language)
+        except PolicyStartupError:
+            raise
+        except (ValueError, FileNotFoundError) as error:       # config, device, MissingModel
+            raise PolicyStartupError(str(error)) from None
+        self.health.info['untrained'] = 'true' if self.untrained else 'false'
+        self.instruction = ''
+        self._tokens: tuple[torch.Tensor, torch.Tensor] | None = None
+        self._gripper: tuple[bool, tuple[float, float]] | None = None
+        self._grid: object | None = None           # the grid message waiting to be used
+        self._episode = -1                          # every_frame: instructions so far - 1
+        self._frame_step = 0
+        self._pending: StepRequest | None = None
+        self._request_episode: int | None = None
+        self._answered: collections.OrderedDict = collections.OrderedDict()
+        self._refused: tuple | None = None          # (request, cause) already reported
+
+    def _language_encoder(self, encoder: LanguageEncoder | None) -> LanguageEncoder:
+        p = self.model.perceiver
+        if encoder is None:
+            if p.lang_dim not in LANGUAGE_BY_DIM:
+                raise ValueError(f'perceiver.lang_dim={p.lang_dim}: no language encoder gives '
+                                 f'that width (known: {LANGUAGE_BY_DIM})')
+            encoder = build_language_encoder(LanguageEncoderConfig(
+                backend=LANGUAGE_BY_DIM[p.lang_dim], model=self.config.language_model,
+                max_tokens=p.lang_tokens, device=str(self.device)))
+        if encoder.dim != p.lang_dim or encoder.max_tokens != p.lang_tokens:
+            raise ValueError(f'language encoder {encoder.model_name!r} gives {encoder.max_tokens}'
+                             f' x {encoder.dim} tokens: the model expects perceiver.lang_tokens'
+                             f' x lang_dim = {p.lang_tokens} x {p.lang_dim}')
+        return encoder
+
+    # -- inputs ------------------------------------------------------------------------------
+    def on_instruction(self, msg: object) -> None:
+        text = msg.data.strip()
+        if not text:
+            raise Rejected('empty_instruction', f'instruction {msg.data!r} is empty: expected '
+                           'words such as "push the red button" (keeping '
+                           f'{self.instruction!r})')
+        if text == self.instruction:
+            return                                   # a latched repeat
+        embedding = self.language.encode(text)       # cached per instruction by the encoder
+        self.instruction, self._tokens = text, (embedding.tokens, embedding.mask)
+        self._episode += 1
+        self._frame_step = 0
+        LOG.info('instruction %r (%d tokens)', text, int(embedding.mask.sum()))
+
+    def on_gripper(self, msg: object) -> None:
+        names = list(msg.name)
+        missing = [n for n in topics.GRIPPER_JOINTS if n not in names]
+        if missing or len(msg.position) != len(names):
+            raise Rejected('bad_gripper_state', f'gripper state names {names} with '
+                           f'{len(msg.position)} positions: expected '
+                           f'{list(topics.GRIPPER_JOINTS)}')
+        value = {n: float(p) for n, p in zip(names, msg.position)}
+        self._gripper = (bool(topics.gripper_open(value['drive_joint'])),
+                         (value['left_finger_joint'], value['right_finger_joint']))
+
+    def on_step_request(self, msg: object) -> None:
+        if self.config.trigger != 'step_request':
+            return
+        try:
+            request = StepRequest.from_msg(msg)
+        except ValueError as error:
+            raise Rejected('bad_step_request', str(error)) from None
+        key = (request.episode, request.step)
+        if key in self._answered or self._pending == request:
+            self.health.count('repeated_requests')
+            return
+        if request.episode != self._request_episode:
+            self.policy.reset()                       # a new episode
+            self._request_episode = request.episode
+        if self._pending is not None:
+            self.health.count('requests_superseded')
+        self._pending = request
+        if self._grid is not None and messages.stamp_ns(self._grid) <= request.observe_after_ns:
+            self._grid = None                         # too old for this request
+
+    def on_grid(self, msg: object) -> None:
+        if self.config.trigger == 'every_frame':
+            if self._grid is not None:
+                self.health.count('frames_dropped')
+            self._grid = msg
+            return
+        pending, held = self._pending, self._grid
+        if pending is not None and held is not None \
+                and messages.stamp_ns(held) > pending.observe_after_ns:
+            return                                    # keep the FIRST grid after the request
+        self._grid = msg
+
+    # -- deciding ---------------------------------------------------------------------------
+    def step(self, now_ns: int) -> PolicyOutputs | None:
+        """Predict if a grid is due (a pending request with a fresh grid, or a new grid)."""
+        if self.config.trigger == 'every_frame':
+            if self._grid is None:
+                return None
+            grid_msg, self._grid = self._grid, None
+            self._missing_input(None)
+            outputs = self._predict(grid_msg, self._episode, self._frame_step, now_ns)
+            self._frame_step += 1
+            return outputs
+        request, grid_msg = self._pending, self._grid
+        if request is None or grid_msg is None \
+                or messages.stamp_ns(grid_msg) <= request.observe_after_ns:
+            return None
+        if self._missing_input(request):
+            return None
+        try:
+            outputs = self._predict(grid_msg, request.episode, request.step, now_ns)
+        except Rejected:
+            self._grid = None                         # a bad grid: wait for the next one
+            raise
+        self._pending, self._grid = None, None
+        self._answered[(request.episode, request.step)] = True
+        while len(self._answered) > 10_000:
+            self._answered.popitem(last=False)
+        return outputs
+
+    def _missing_input(self, request: StepRequest | None) -> bool:
+        """False when instruction and gripper state are there; else Rejected, once per
+        pending request (then True: keep waiting quietly)."""
+        cause = ('no_instruction' if self._tokens is None else
+                 'no_gripper_state' if self._gripper is None else '')
+        if not cause:
+            self._refused = None
+            return False
+        if request is not None and self._refused == (request, cause):
+            return True
+        self._refused = (request, cause)
+        text = ('no instruction yet on /instruction' if cause == 'no_instruction'
+                else f'no gripper state yet on {topics.GRIPPER_STATES}')
+        raise Rejected(cause, f'cannot predict: {text}')
+
+    def _predict(self, grid_msg: object, episode: int, step: int,
+                 now_ns: int) -> PolicyOutputs:
+        start = time.perf_counter()
+        stamp = messages.stamp_ns(grid_msg)
+        grid = cloud_to_grid(grid_msg, self.model.scene, device=self.device)   # (10, N, N, N)
+        decoded = time.perf_counter()
+        tokens, mask = self._tokens
+        gripper_open, fingers = self._gripper
+        prediction = self.policy.select_action(PolicyObservation(
+            grid=grid, lang_tokens=tokens, lang_mask=mask, gripper_open=gripper_open,
+            finger_positions=fingers, step=step), top_k=self.config.top_k)
+        self.health.latency('decode_grid', decoded - start)
+        self.health.latency('predict', time.perf_counter() - decoded)
+        self.health.latency('end_to_end', max(0, now_ns - stamp) / 1e9
+                            + time.perf_counter() - start)
+        self.health.count('keyframes')
+        if self.untrained:
+            self.health.count('untrained_predictions')
+        keyframe = KeyframeCommand(
+            episode=episode, step=step, position=prediction.position,
+            quaternion_xyzw=prediction.quaternion_xyzw, gripper_open=prediction.gripper_open,
+            ignore_collision=prediction.ignore_collision, source_stamp_ns=stamp)
+        return PolicyOutputs(
+            keyframe=keyframe, prediction=prediction, keyframe_msg=keyframe.to_msg(),
+            pose_msg=messages.pose_stamped(prediction.position, prediction.quaternion_xyzw,
+                                           stamp, 'base'),
+            markers_msg=qmap_markers(prediction, self.model.scene, stamp))

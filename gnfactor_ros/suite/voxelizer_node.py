@@ -1,0 +1,82 @@
+"""The voxelizer node's logic: a base-frame cloud -> the policy's voxel grid, as a cloud.
+
+The scene bounds, voxel count and channel order come from the model config (`model_config`:
+'cpu', 'paper' or a YAML path), the one the policy runs, so the grid always fits the model. The
+node keeps only the latest cloud; a cloud superseded before it was voxelized counts as
+'frames_dropped'.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import torch
+
+from gnfactor_ros.core.scene import SceneConfig
+from gnfactor_ros.core.voxelizer import Voxelizer
+from gnfactor_ros.data import messages
+from gnfactor_ros.data.clouds import cloud_to_points, grid_to_cloud
+from gnfactor_ros.model.config import load_config
+from gnfactor_ros.suite.health import Health
+from gnfactor_ros.suite.params import param
+from gnfactor_ros.suite.rejection import Rejected
+
+
+@dataclass(frozen=True)
+class VoxelizerConfig:
+    model_config: str = param("model config with the scene bounds: 'cpu', 'paper' or a path")
+    device: str = param("torch device of the voxelizer: 'cpu' or 'cuda'")
+    process_period_s: float = param('how often the latest cloud is voxelized')
+
+    def __post_init__(self) -> None:
+        if self.device.split(':')[0] not in ('cpu', 'cuda'):
+            raise ValueError(f"device={self.device!r}: expected 'cpu' or 'cuda[:n]'")
+        if not self.process_period_s > 0:
+            raise ValueError(f'process_period_s={self.process_period_s}: expected > 0')
+
+
+def resolve_device(device: str) -> torch.device:
+    """The torch device, or ValueError when CUDA is asked for but absent."""
+    if device.startswith('cuda') and not torch.cuda.is_available():
+        raise ValueError(f'device={device!r}: CUDA is not available here (use cpu)')
+    return torch.device(device)
+
+
+class VoxelizerStage:
+    """Latest cloud in, grid cloud out (see the module docstring)."""
+
+    def __init__(self, config: VoxelizerConfig, health: Health | None = None) -> None:
+        self.config = config
+        self.health = health or Health('voxelizer')
+        self.scene: SceneConfig = load_config(config.model_config).scene
+        self.voxelizer = Voxelizer(self.scene, device=resolve_device(config.device))
+        self._latest: object | None = None
+
+    def on_cloud(self, msg: object) -> None:
+        if self._latest is not None:
+            self.health.count('frames_dropped')
+        self._latest = msg
+
+    def step(self) -> object | None:
+        """The grid cloud of the latest unprocessed cloud (same stamp, frame base), or None."""
+        msg, self._latest = self._latest, None
+        if msg is None:
+            return None
+        return self.voxelize(msg)
+
+    def voxelize(self, msg: object) -> object:
+        if msg.header.frame_id not in ('', 'base'):
+            raise Rejected('bad_frame', f'cloud frame_id {msg.header.frame_id!r}: expected '
+                           '"base" (camera_ingest deprojects into the robot base frame)')
+        start = time.perf_counter()
+        points, colors = cloud_to_points(msg)
+        try:
+            voxels = self.voxelizer.voxelize(points, colors)
+        except ValueError as error:
+            raise Rejected('bad_cloud', str(error)) from None
+        grid = grid_to_cloud(voxels.grid, self.scene, messages.stamp_ns(msg), 'base')
+        self.health.latency('voxelize', time.perf_counter() - start)
+        self.health.count('grids')
+        self.health.count('points_out_of_bounds', voxels.num_out_of_bounds)
+        return grid

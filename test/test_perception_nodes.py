@@ -1,0 +1,137 @@
+"""camera_ingest -> voxelizer -> policy as real processes over DDS, fed a shipped bag's frame.
+
+A keyframe answers the step request with the right episode, step and source stamp, markers
+arrive; bad messages are rejected and counted on /diagnostics while the nodes keep working; a
+policy started with a missing checkpoint exits 1 naming it.
+"""
+
+import copy
+import time
+from pathlib import Path
+
+import numpy as np
+
+from gnfactor_ros.data import messages, topics
+from gnfactor_ros.data.bag_reader import read_messages
+from gnfactor_ros.ros import qos
+from gnfactor_ros.suite import protocol
+from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, diagnostic_values
+from gnfactor_ros.suite.qmap import MARKER_ARRAY
+from ros_probe import private_domain_id, Probe, start_node, use_domain, wait_for
+
+BAG = Path(__file__).resolve().parents[1] / 'bags' / 'push_button_v00_s0000'
+COLOUR, DEPTH = topics.color_topic('front'), topics.depth_topic('front')
+INFO = topics.depth_info_topic('front')
+WANTED = (COLOUR, DEPTH, INFO, topics.CALIBRATION, topics.INSTRUCTION, topics.GRIPPER_STATES)
+
+
+def _first_messages():
+    found = {}
+    for item in read_messages(BAG, set(WANTED)):
+        found.setdefault(item.topic, item.msg)
+        if len(found) == len(WANTED):
+            break
+    return found
+
+
+def _stamped(msg, stamp_ns):
+    out = copy.deepcopy(msg)
+    out.header = messages.header(stamp_ns, msg.header.frame_id)
+    return out
+
+
+def _rejected(probe, node, cause):
+    for msg in reversed(probe.messages(protocol.DIAGNOSTICS)):
+        values = diagnostic_values(msg).get(f'gnfactor_ros: {node}')
+        if values is not None:
+            return int(values.get(f'rejected.{cause}', 0))
+    return 0
+
+
+def test_bag_frame_to_keyframe_with_bad_messages_in_between(tmp_path):
+    domain = private_domain_id()
+    use_domain(domain, tmp_path)
+    bag = _first_messages()
+    missing = tmp_path / 'missing.pt'
+    refused = start_node('policy', domain, tmp_path / 'refused', checkpoint=str(missing))
+    nodes = (start_node('camera_ingest', domain, tmp_path),
+             start_node('voxelizer', domain, tmp_path),
+             start_node('policy', domain, tmp_path, torch_threads=1))
+    probe = Probe()
+    try:
+        keyframes = probe.subscribe(protocol.KEYFRAME, messages.JOINT_STATE, qos.STATE)
+        probe.subscribe(protocol.QMAP_MARKERS, MARKER_ARRAY, qos.STATE)
+        probe.subscribe(protocol.DIAGNOSTICS, DIAGNOSTIC_ARRAY, qos.STATE)
+        publish = {topic: probe.publisher(topic, msgtype, profile) for topic, msgtype, profile in (
+            (COLOUR, messages.IMAGE, qos.SENSOR), (DEPTH, messages.IMAGE, qos.SENSOR),
+            (INFO, messages.CAMERA_INFO, qos.SENSOR),
+            (topics.CALIBRATION, messages.STRING, qos.LATCHED),
+            (topics.INSTRUCTION, messages.STRING, qos.LATCHED),
+            (topics.GRIPPER_STATES, messages.JOINT_STATE, qos.STATE),
+            (protocol.STEP_REQUEST, messages.STRING, qos.LATCHED))}
+        publish[topics.CALIBRATION](bag[topics.CALIBRATION])
+        publish[topics.INSTRUCTION](bag[topics.INSTRUCTION])
+        sent: list[int] = []
+
+        def frame(colour=None, depth=None, info=None):
+            """One frame stamped now (the ingest's max_age_s stays on)."""
+            stamp = probe.now_ns()
+            publish[topics.GRIPPER_STATES](_stamped(bag[topics.GRIPPER_STATES], stamp))
+            publish[INFO](_stamped(info or bag[INFO], stamp))
+            publish[DEPTH](_stamped(depth or bag[DEPTH], stamp))
+            publish[COLOUR](_stamped(colour or bag[COLOUR], stamp))
+            sent.append(stamp)
+            time.sleep(0.1)
+
+        def keyframe_for(step):
+            for msg in [m for _, m in keyframes]:
+                keyframe = protocol.KeyframeCommand.from_msg(msg)
+                if (keyframe.episode, keyframe.step) == (5, step):
+                    return keyframe
+            frame()
+            return None
+
+        publish[protocol.STEP_REQUEST](protocol.StepRequest(5, 0, probe.now_ns()).to_msg())
+        first = wait_for(lambda: keyframe_for(0), 45, 'keyframe of episode 5 step 0', nodes)
+        assert first.source_stamp_ns in sent
+        markers = wait_for(lambda: probe.messages(protocol.QMAP_MARKERS), 5, 'Q-map markers')
+        assert markers[-1].markers[0].type == 6 and len(markers[-1].markers[0].points) == 20
+
+        policy_status = [diagnostic_values(m).get('gnfactor_ros: policy')
+                         for m in probe.messages(protocol.DIAGNOSTICS)]
+        assert any(v and v.get('untrained') == 'true' for v in policy_status)
+        refused.process.wait(30)
+        assert refused.poll() == 1 and str(missing) in refused.output()
+
+        wrong = copy.deepcopy(bag[COLOUR])
+        wrong.encoding = 'bgra8'
+        nan = np.full((bag[DEPTH].height, bag[DEPTH].width), np.nan, np.float32)
+        nan_depth = messages.image(nan.view(np.uint8).reshape(nan.shape[0], -1), 'mono8', 0,
+                                   bag[DEPTH].header.frame_id)
+        nan_depth.encoding, nan_depth.width, nan_depth.step = '32FC1', nan.shape[1], \
+            nan.shape[1] * 4
+        zero_info = copy.deepcopy(bag[INFO])
+        zero_info.k = np.zeros(9)
+        publish[topics.INSTRUCTION](messages.string(''))
+        causes = {('camera_ingest', 'bad_encoding'): dict(colour=wrong),
+                  ('camera_ingest', 'nan_depth'): dict(depth=nan_depth),
+                  ('camera_ingest', 'zero_camera_info'): dict(info=zero_info),
+                  ('policy', 'empty_instruction'): {}}
+
+        def all_rejected():
+            todo = [key for key in causes if not _rejected(probe, *key)]
+            for key in todo:
+                frame(**causes[key])
+            return not todo
+        wait_for(all_rejected, 20, f'rejections {list(causes)} on /diagnostics', nodes)
+
+        publish[protocol.STEP_REQUEST](protocol.StepRequest(5, 1, probe.now_ns()).to_msg())
+        second = wait_for(lambda: keyframe_for(1), 20, 'keyframe of step 1 after bad input',
+                          nodes)
+        assert second.source_stamp_ns > first.source_stamp_ns
+        assert sum(protocol.KeyframeCommand.from_msg(m).step == 0 for _, m in keyframes) == 1
+    finally:
+        probe.close()
+        codes = [node.stop() for node in nodes]
+        refused.stop()
+    assert codes == [0, 0, 0], '\n'.join(node.output()[-2000:] for node in nodes)

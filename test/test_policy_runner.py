@@ -1,0 +1,190 @@
+"""The policy node's logic: start-up checks, the step protocol, refusals, outputs, no rendering."""
+
+import dataclasses
+import logging
+
+import numpy as np
+import pytest
+import torch
+
+from gnfactor_ros.core.camera import CameraIntrinsics, deproject_depth
+from gnfactor_ros.core.synthetic_scene import render_tabletop
+from gnfactor_ros.core.voxelizer import Voxelizer
+from gnfactor_ros.data import clouds, messages, topics
+from gnfactor_ros.model.checkpoint import save_checkpoint
+from gnfactor_ros.model.config import load_config
+from gnfactor_ros.model.field import NeuralFeatureField
+from gnfactor_ros.model.policy import GNFactorPolicy
+from gnfactor_ros.suite.params import load_node_config
+from gnfactor_ros.suite.policy_runner import (build_policy, PolicyConfig, PolicyRunner,
+                                              PolicyStartupError)
+from gnfactor_ros.suite.protocol import KeyframeCommand, StepRequest
+from gnfactor_ros.suite.rejection import Rejected
+from gnfactor_ros.teachers import build_language_encoder, LanguageEncoderConfig
+
+CPU = load_config('cpu')
+
+
+@pytest.fixture(scope='module')
+def language():
+    """One real MiniLM encoder shared by the runners of this file (it loads in seconds)."""
+    return build_language_encoder(LanguageEncoderConfig(device='cpu'))
+
+
+def _config(**overrides):
+    return load_node_config(PolicyConfig, 'policy', overrides)
+
+
+def _grid_msg(stamp_ns, scene=CPU.scene, seed=0):
+    frame = render_tabletop(64, 64, seed=seed, scene=scene)
+    cloud = deproject_depth(frame.depth, CameraIntrinsics.from_matrix(frame.intrinsics, 64, 64),
+                            frame.camera_to_base, colors=frame.rgb)
+    grid = Voxelizer(scene).voxelize(cloud.points, cloud.colors).grid
+    return clouds.grid_to_cloud(grid, scene, stamp_ns)
+
+
+def _gripper(drive=0.0, fingers=(0.04, 0.04)):
+    return messages.joint_state(topics.GRIPPER_JOINTS, np.array([drive, *fingers]), None, 0)
+
+
+def _ready(runner, instruction='push the red button'):
+    runner.on_instruction(messages.string(instruction))
+    runner.on_gripper(_gripper())
+
+
+def test_untrained_policy_is_flagged_and_warned(caplog):
+    with caplog.at_level(logging.WARNING):
+        policy, untrained = build_policy(_config(), torch.device('cpu'))
+    assert untrained and 'UNTRAINED' in caplog.text
+    assert policy.renderer is None and not policy.training
+
+
+def test_missing_checkpoint_names_the_path(tmp_path):
+    path = tmp_path / 'no' / 'such.pt'
+    with pytest.raises(PolicyStartupError, match=str(path)):
+        PolicyRunner(_config(checkpoint=str(path)))
+
+
+def test_checkpoint_of_another_grid_is_refused_at_start_up(tmp_path):
+    other = dataclasses.replace(CPU, scene=dataclasses.replace(CPU.scene, voxel_size=30))
+    path = save_checkpoint(tmp_path / 'other.pt', GNFactorPolicy(other), step=1)
+    with pytest.raises(PolicyStartupError, match='voxel_size 30 vs 40'):
+        build_policy(_config(checkpoint=str(path)), torch.device('cpu'))
+
+
+def test_trained_checkpoint_acts_without_the_neural_field(tmp_path, language, monkeypatch):
+    torch.manual_seed(3)
+    path = save_checkpoint(tmp_path / 'cpu.pt', GNFactorPolicy(CPU), step=7)
+    runner = PolicyRunner(_config(checkpoint=str(path)), language=language)
+    assert not runner.untrained and runner.health.info['untrained'] == 'false'
+    assert runner.policy.renderer is None
+    assert not any(isinstance(m, NeuralFeatureField) for m in runner.policy.modules())
+
+    def never(*args, **kwargs):
+        raise AssertionError('the neural field ran during select_action')
+    monkeypatch.setattr(NeuralFeatureField, 'forward', never)
+    _ready(runner)
+    runner.on_step_request(StepRequest(0, 0, 0).to_msg())
+    runner.on_grid(_grid_msg(10))
+    assert runner.step(20).keyframe.step == 0
+
+
+@pytest.fixture(scope='module')
+def runner_factory(language):
+    return lambda **overrides: PolicyRunner(_config(**overrides), language=language)
+
+
+def test_step_requests_are_answered_once_with_the_first_grid_after(runner_factory):
+    runner = runner_factory(top_k=5)
+    assert runner.untrained and runner.health.info['untrained'] == 'true'
+    _ready(runner)
+    runner.on_grid(_grid_msg(100))
+    runner.on_step_request(StepRequest(4, 0, 100).to_msg())
+    assert runner.step(150) is None                    # grid 100 is not after 100
+    runner.on_grid(_grid_msg(200))
+    runner.on_grid(_grid_msg(300, seed=1))             # the first grid after wins
+    out = runner.step(350)
+    assert (out.keyframe.episode, out.keyframe.step, out.keyframe.source_stamp_ns) == (4, 0, 200)
+    parsed = KeyframeCommand.from_msg(messages.deserialize(
+        messages.serialize(out.keyframe_msg), messages.JOINT_STATE))
+    assert np.allclose(parsed.position, out.prediction.position)
+    assert messages.stamp_ns(out.pose_msg) == 200 and out.pose_msg.header.frame_id == 'base'
+    cubes, *arrows = out.markers_msg.markers
+    assert cubes.type == cubes.CUBE_LIST and len(cubes.points) == 5 == len(cubes.colors)
+    assert cubes.header.frame_id == 'base' and len(arrows) == 3
+    assert np.isclose(cubes.scale.x, CPU.scene.resolution[0])
+    assert cubes.colors[0].r == 1.0                     # the best voxel is the reddest
+    messages.serialize(out.markers_msg)                  # a valid MarkerArray
+    runner.on_step_request(StepRequest(4, 0, 100).to_msg())
+    runner.on_grid(_grid_msg(400))
+    assert runner.step(450) is None                     # (4, 0) is never answered twice
+    assert runner.health.counts['repeated_requests'] == 1
+    runner.on_step_request(StepRequest(4, 1, 400).to_msg())
+    runner.on_grid(_grid_msg(500))
+    assert runner.step(550).keyframe.step == 1
+    assert runner.health.counts['keyframes'] == 2 == runner.health.counts['untrained_predictions']
+    assert runner.health.stats('predict').count == 2
+
+
+def test_a_new_episode_resets_the_policy(runner_factory):
+    runner = runner_factory()
+    _ready(runner)
+    resets = []
+    original = runner.policy.reset
+    runner.policy.reset = lambda: (resets.append(1), original())
+    for episode, stamp in ((0, 10), (0, 20), (1, 30)):
+        step = 0 if stamp != 20 else 1
+        runner.on_step_request(StepRequest(episode, step, stamp - 1).to_msg())
+        runner.on_grid(_grid_msg(stamp))
+        assert runner.step(stamp).keyframe.episode == episode
+    assert len(resets) == 2                              # episode 0 started, then episode 1
+
+
+def test_refusals_name_their_cause(runner_factory):
+    runner = runner_factory()
+    with pytest.raises(Rejected, match="instruction '  ' is empty") as error:
+        runner.on_instruction(messages.string('  '))
+    assert error.value.cause == 'empty_instruction'
+    runner.on_step_request(StepRequest(0, 0, 0).to_msg())
+    runner.on_grid(_grid_msg(10))
+    with pytest.raises(Rejected) as error:
+        runner.step(10)
+    assert error.value.cause == 'no_instruction'
+    assert runner.step(10) is None                      # reported once per request
+    runner.on_instruction(messages.string('push the red button'))
+    with pytest.raises(Rejected, match=topics.GRIPPER_STATES) as error:
+        runner.step(10)
+    assert error.value.cause == 'no_gripper_state'
+    with pytest.raises(Rejected, match='drive_joint') as error:
+        runner.on_gripper(messages.joint_state(('joint1',), np.zeros(1), None, 0))
+    assert error.value.cause == 'bad_gripper_state'
+    runner.on_gripper(_gripper(drive=0.8, fingers=(0.01, 0.01)))
+    assert runner.step(10).keyframe.step == 0           # all inputs there: answered
+    runner.on_step_request(StepRequest(0, 1, 15).to_msg())
+    shifted = dataclasses.replace(CPU.scene, bounds_min=(0.0, -0.4, -0.05),
+                                  bounds_max=(0.8, 0.4, 0.75))
+    runner.on_grid(_grid_msg(20, scene=shifted))
+    with pytest.raises(Rejected, match='bounds') as error:
+        runner.step(20)
+    assert error.value.cause == 'grid_mismatch'
+    runner.on_grid(_grid_msg(30))                        # a good grid still answers
+    out = runner.step(30)
+    assert (out.keyframe.step, out.keyframe.source_stamp_ns) == (1, 30)
+
+
+def test_every_frame_predicts_the_latest_grid_and_counts_drops(runner_factory):
+    runner = runner_factory(trigger='every_frame')
+    _ready(runner)
+    runner.on_step_request(StepRequest(9, 9, 0).to_msg())        # ignored in this mode
+    for stamp in (10, 20, 30):
+        runner.on_grid(_grid_msg(stamp))
+    first = runner.step(30)
+    assert (first.keyframe.source_stamp_ns, first.keyframe.step) == (30, 0)
+    assert runner.health.counts['frames_dropped'] == 2
+    assert runner.step(31) is None
+    runner.on_grid(_grid_msg(40))
+    assert runner.step(40).keyframe.step == 1
+    runner.on_instruction(messages.string('open the top drawer'))  # a new instruction
+    runner.on_grid(_grid_msg(50))
+    out = runner.step(50)
+    assert (out.keyframe.step, out.keyframe.episode) == (0, first.keyframe.episode + 1)
