@@ -8,36 +8,7 @@ import torch
 from gnfactor_ros.core.scene import ConfigError
 from gnfactor_ros.teachers import (
     LanguageEncoderConfig, MissingModelError, build_language_encoder, language_identity)
-
-LETTERS = 'abcdefghijklmnopqrstuvwxyz'
-MERGES = [('t', 'h'), ('th', 'e</w>'), ('r', 'e'), ('re', 'd</w>'), ('b', 'l'), ('bl', 'o')]
-
-
-def tiny_clip_tokenizer():
-    """A byte-level BPE CLIP tokenizer over lowercase letters (written here, not downloaded)."""
-    from transformers import CLIPTokenizer
-    vocab = {'<|startoftext|>': 0, '<|endoftext|>': 1}
-    for token in [*LETTERS, *(c + '</w>' for c in LETTERS), *(a + b for a, b in MERGES)]:
-        vocab.setdefault(token, len(vocab))
-    return CLIPTokenizer(vocab=vocab, merges=MERGES)
-
-
-def write_tiny_clip(folder, *, seed=0, hidden=32, positions=77, subfolder='',
-                    tokenizer_subfolder=None):
-    """Save a randomly initialized 2-layer CLIP text model + tokenizer under folder."""
-    from transformers import CLIPTextConfig, CLIPTextModel
-    tokenizer = tiny_clip_tokenizer()
-    config = CLIPTextConfig(vocab_size=len(tokenizer), hidden_size=hidden,
-                            intermediate_size=2 * hidden, num_hidden_layers=2,
-                            num_attention_heads=4, max_position_embeddings=positions,
-                            projection_dim=hidden, bos_token_id=tokenizer.bos_token_id,
-                            eos_token_id=tokenizer.eos_token_id,
-                            pad_token_id=tokenizer.pad_token_id)
-    torch.manual_seed(seed)
-    CLIPTextModel(config).save_pretrained(os.path.join(folder, subfolder))
-    tokenizer_dir = subfolder if tokenizer_subfolder is None else tokenizer_subfolder
-    tokenizer.save_pretrained(os.path.join(folder, tokenizer_dir))
-    return str(folder)
+from gnfactor_ros.teachers.random_models import write_tiny_clip
 
 
 @pytest.fixture(scope='module')

@@ -64,7 +64,7 @@ def test_cache_hits_skip_the_model(minilm):
 
 
 def test_a_changed_backend_misses_the_shared_disk_cache(minilm, cache_dir, tmp_path):
-    from test_language_clip import write_tiny_clip
+    from gnfactor_ros.teachers.random_models import write_tiny_clip
     minilm.encode('slide the block to the target')
     clip = build_language_encoder(LanguageEncoderConfig(
         backend='clip', model=write_tiny_clip(tmp_path / 'clip'), device='cpu',

@@ -6,7 +6,7 @@ import torch
 
 from gnfactor_ros.core.scene import ConfigError
 from gnfactor_ros.teachers import MissingModelError, TeacherConfig, build_teacher
-from test_language_clip import write_tiny_clip
+from gnfactor_ros.teachers.random_models import write_tiny_clip
 
 
 def write_tiny_vae(folder, seed=0):
