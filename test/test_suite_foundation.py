@@ -83,8 +83,8 @@ def test_keyframe_command_round_trips_through_rclpy_bytes():
     ros = deserialize_message(raw, message_class(messages.JOINT_STATE))
     assert list(ros.name) == list(protocol.KEYFRAME_FIELDS)
     back = protocol.KeyframeCommand.from_msg(messages.deserialize(raw, messages.JOINT_STATE))
-    assert (back.episode, back.step, back.gripper_open, back.ignore_collision) == (2, 5, False,
-                                                                                 True)
+    flags = (back.episode, back.step, back.gripper_open, back.ignore_collision)
+    assert flags == (2, 5, False, True)
     assert back.source_stamp_ns == keyframe.source_stamp_ns
     np.testing.assert_array_equal(back.position, keyframe.position)
 
@@ -123,7 +123,8 @@ def test_node_command_and_environment(tmp_path):
     command = node_command('policy', params={'trigger': 'every_frame', 'top_k': 5,
                                              'flag': True, 'names': ['a', 'b']})
     assert command[1:4] == ['-m', 'gnfactor_ros.nodes.policy', '--ros-args']
-    assert 'flag:=true' in command and 'names:=[a,b]' in command and 'top_k:=5' in command
+    assert 'flag:=true' in command and 'names:=["a","b"]' in command and 'top_k:=5' in command
+    assert 'trigger:="every_frame"' in command
     with pytest.raises(ValueError, match="node 'planner'"):
         node_command('planner')
     env = ros_environment(42, tmp_path)

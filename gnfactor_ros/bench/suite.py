@@ -155,8 +155,19 @@ def bench_training_step(settings: BenchSettings) -> list[Row]:
     return rows
 
 
+def bench_suite_latency(settings: BenchSettings) -> list[Row]:
+    """The node suite through DDS vs in process (gnfactor_ros/ros/suite_bench.py)."""
+    from gnfactor_ros.ros.suite_bench import bench_node_suite
+    rows = []
+    for name in settings.configs:
+        frames = settings.repeats * 4 if name == 'cpu' else settings.slow_repeats + 1
+        rows += bench_node_suite((name,), frames=frames, quick=settings.quick)
+    return rows
+
+
 CASES = {'voxelizer': bench_voxelizer, 'attention': bench_attention, 'policy': bench_policy,
-         'train': bench_training_step, 'motion': bench_motion, 'sim': bench_sim}
+         'train': bench_training_step, 'motion': bench_motion, 'sim': bench_sim,
+         'suite': bench_suite_latency}
 
 
 def run_suite(settings: BenchSettings, only: tuple[str, ...] = ()) -> list[Row]:

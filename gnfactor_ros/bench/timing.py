@@ -19,6 +19,17 @@ class Timing:
     median_s: float
     min_s: float
     repeats: int
+    p95_s: float | None = None
+
+
+def timing_of(samples_s: list[float]) -> Timing:
+    """Median, min and 95th percentile of measured samples (seconds)."""
+    if not samples_s:
+        raise ValueError('timing_of: expected at least one sample')
+    ordered = sorted(samples_s)
+    p95 = ordered[min(len(ordered) - 1, int(round(0.95 * (len(ordered) - 1))))]
+    return Timing(median_s=statistics.median(ordered), min_s=ordered[0], repeats=len(ordered),
+                  p95_s=p95)
 
 
 def measure(fn: Callable[[], object], *, repeats: int, warmup: int = 1) -> Timing:

@@ -7,6 +7,7 @@ fails without HOME otherwise) and AMENT_PREFIX_PATH (ament_index needs the venv 
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -20,6 +21,9 @@ NODES = ('camera_ingest', 'voxelizer', 'policy', 'linear_motion_executor', 'xarm
 
 
 def _param_text(value: Any) -> str:
+    """A `-p name:=value` value (YAML): strings quoted so '', 'true' or '1' stay strings."""
+    if isinstance(value, str):
+        return json.dumps(value)
     if isinstance(value, bool):
         return 'true' if value else 'false'
     if isinstance(value, (list, tuple)):
