@@ -131,3 +131,27 @@ def test_node_command_and_environment(tmp_path):
     assert env['ROS_DOMAIN_ID'] == '42' and env['ROS_LOG_DIR'] == str(tmp_path)
     with pytest.raises(ValueError, match='ROS_DOMAIN_ID 300'):
         ros_environment(300, tmp_path)
+
+
+def test_messages_serialized_by_rclpy_decode_like_a_driver_would_send_them():
+    """rclpy (like a C++ driver) can end a JointState with 8 bytes rosbags calls a mismatch."""
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+    state = JointState(name=[f'joint{i}' for i in range(1, 8)], position=[0.1] * 7,
+                       velocity=[0.0] * 7)
+    raw = serialize_message(state)
+    decoded = messages.deserialize(raw, messages.JOINT_STATE)
+    assert list(decoded.name) == list(state.name)
+    np.testing.assert_array_equal(decoded.position, state.position)
+    trajectory = JointTrajectory(joint_names=['joint1'], points=[JointTrajectoryPoint(
+        positions=[0.5], velocities=[0.0])])
+    decoded = messages.deserialize(serialize_message(trajectory),
+                                   'trajectory_msgs/msg/JointTrajectory')
+    assert decoded.points[0].positions.tolist() == [0.5]
+    with pytest.raises(ValueError, match='bytes after the message'):
+        messages.deserialize(raw + bytes(16), messages.JOINT_STATE)
+    with pytest.raises(ValueError, match='cannot deserialize'):
+        messages.deserialize(raw[:20], messages.JOINT_STATE)
+    with pytest.raises(ValueError, match='without a CDR encapsulation header'):
+        messages.deserialize(b'\x07\x07abc', messages.JOINT_STATE)

@@ -8,6 +8,8 @@ decoders below only read field names and array contents, so they accept rclpy me
 
 from __future__ import annotations
 
+import struct
+
 import numpy as np
 from rosbags.typesys import get_typestore, Stores
 
@@ -132,5 +134,25 @@ def serialize(msg: object) -> bytes:
     return bytes(TYPESTORE.serialize_cdr(msg, msg.__msgtype__))
 
 
+# Bytes that may follow a CDR message. rosbags allows 3 (padding to 4); rclpy's own
+# serialize_message, and so what an rclpy- or C++-typed publisher puts on the wire, can end with
+# up to 8 more (alignment of the last sequence of doubles, then junk), e.g. every JointState
+# whose effort list is empty: rejecting those would refuse a real xarm_ros2 driver's states.
+_TRAILING_BYTES = 3 + 8
+
+
 def deserialize(raw: bytes, msgtype: str) -> object:
-    return TYPESTORE.deserialize_cdr(raw, msgtype)
+    """A rosbags message from CDR bytes (rclpy's, a bag's, or ours); ValueError if malformed."""
+    view = memoryview(raw)
+    if len(view) < 4 or view[0] != 0 or view[1] not in (0, 1):
+        raise ValueError(f'{msgtype}: {len(view)} bytes without a CDR encapsulation header')
+    msgdef = TYPESTORE.get_msgdef(msgtype)
+    func = msgdef.deserialize_cdr_le if view[1] else msgdef.deserialize_cdr_be
+    try:
+        message, end = func(view[4:], 0, msgdef.cls, TYPESTORE)
+    except (struct.error, UnicodeDecodeError, ValueError, IndexError) as error:
+        raise ValueError(f'{msgtype}: cannot deserialize {len(view)} bytes: {error}') from None
+    if end + 4 + _TRAILING_BYTES < len(view):
+        raise ValueError(f'{msgtype}: {len(view) - end - 4} bytes after the message: expected '
+                         f'at most {_TRAILING_BYTES} (another message type?)')
+    return message

@@ -131,6 +131,31 @@ class XArm7StandIn:
         self._gripper_t0 = now + float(arrays.times[-1])
         return Acceptance(True, f'executing {len(plan.points)} points over {plan.duration:.2f} s')
 
+    def halt(self, now: float, *, gripper: bool = True) -> ArmState:
+        """Stop at once and hold where the arm is at `now` (a controller's stop / e-stop).
+
+        The running plan is dropped; with gripper=True the gripper also stops where it is.
+        """
+        current = self.state(now)
+        self._hold = np.array(current.positions)
+        self._plan = None
+        if gripper:
+            self._gripper_from = self._gripper_to = current.gripper_position
+            self._gripper_t0 = now
+        return self.state(now)
+
+    def command_gripper(self, position: float, now: float) -> Acceptance:
+        """Move the gripper to `position` (drive joint, rad): now, or after the running plan."""
+        g = self.config.gripper
+        low, high = sorted((g.open_position, g.closed_position))
+        if not np.isfinite(position) or not low <= position <= high:
+            return Acceptance(False, f'gripper position {position}: expected in [{low}, {high}]')
+        current = self.state(now)
+        start = now if self._plan is None else self._plan_start + float(self._plan.times[-1])
+        self._gripper_from, self._gripper_to = current.gripper_position, float(position)
+        self._gripper_t0 = start
+        return Acceptance(True, f'gripper to {position:.3f} rad')
+
     def _check(self, plan: JointTrajectoryPlan, current: np.ndarray) -> str:
         """'' when the plan fits this arm, else what does not."""
         if (sorted(plan.joint_names) != sorted(self.joint_names)

@@ -5,13 +5,16 @@ is worth nothing, so a slow subscriber loses frames instead of stalling the publ
 state: joint/gripper states, keyframes, trajectories, reliable keep-last 10.
 latched: instruction, calibration, step requests, motion status, e-stop: reliable transient
 local keep-last 1, so a node that starts (or restarts) late gets the current value.
+status: motion status, reliable transient local keep-last 10: latched like the above, but two
+statuses published back to back (executing, done) both reach a subscriber that is busy.
 """
 
 from __future__ import annotations
 
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
                        qos_profile_sensor_data)
-from rosbags.interfaces import Qos, QosDurability, QosReliability
+from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness, QosReliability,
+                                QosTime)
 
 SENSOR = qos_profile_sensor_data
 STATE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
@@ -19,6 +22,10 @@ STATE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+STATUS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                    reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def from_bag(qos: Qos | None) -> QoSProfile:
@@ -33,3 +40,19 @@ def from_bag(qos: Qos | None) -> QoSProfile:
         durability=(DurabilityPolicy.TRANSIENT_LOCAL
                     if qos.durability == QosDurability.TRANSIENT_LOCAL
                     else DurabilityPolicy.VOLATILE))
+
+
+def to_bag(profile: QoSProfile) -> Qos:
+    """The rosbags Qos of an rclpy profile (a publisher's offered QoS, for a bag's metadata)."""
+    def time_of(duration: object) -> QosTime:
+        sec, nsec = divmod(int(duration.nanoseconds), 1_000_000_000)
+        return QosTime(sec, nsec)
+    return Qos(
+        QosHistory.KEEP_ALL if profile.history == HistoryPolicy.KEEP_ALL
+        else QosHistory.KEEP_LAST, int(profile.depth),
+        QosReliability.BEST_EFFORT if profile.reliability == ReliabilityPolicy.BEST_EFFORT
+        else QosReliability.RELIABLE,
+        QosDurability.TRANSIENT_LOCAL if profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+        else QosDurability.VOLATILE,
+        time_of(profile.deadline), time_of(profile.lifespan), QosLiveliness.AUTOMATIC,
+        time_of(profile.liveliness_lease_duration), bool(profile.avoid_ros_namespace_conventions))

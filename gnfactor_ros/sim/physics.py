@@ -142,6 +142,15 @@ class CellPhysics:
             self._step(guarded)
         self.q, self.qd = plan.positions[-1].copy(), np.zeros(7)
 
+    def step_arm(self, q: np.ndarray, qd: np.ndarray, guarded: bool = False) -> None:
+        """One physics step with the arm at q, qd (7,): a live driver samples its plan itself."""
+        self.q, self.qd = np.asarray(q, dtype=np.float64), np.asarray(qd, dtype=np.float64)
+        self._step(guarded)
+
+    def finger_servo(self) -> float:
+        """The fingers' current servo target (m), which ramps towards finger_target."""
+        return float(self.data.ctrl[self.scene.finger_actuators[0]])
+
     def run_to_tick(self, tick: int, guarded: bool = False) -> None:
         """Hold the arm (fingers still servoed) until camera tick `tick`."""
         self.qd = np.zeros(7)

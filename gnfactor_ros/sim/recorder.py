@@ -25,15 +25,87 @@ from gnfactor_ros.core.action_coding import ContinuousAction
 from gnfactor_ros.core.rotation import matrix_to_quaternion
 from gnfactor_ros.data import messages, topics
 from gnfactor_ros.data.bag_writer import BagWriter
+from gnfactor_ros.data.trajectory_messages import robot_state_messages
 from gnfactor_ros.sim.physics import CellPhysics
 from gnfactor_ros.sim.render import depth_to_millimetres
 
 # Stamps: sim time after a fixed epoch (2023-11-14), so equal seeds give byte-equal bags.
 EPOCH_NS = 1_700_000_000 * 1_000_000_000
+Messages = list[tuple[str, object]]       # (topic, message) in publication order
 
 
-def stamp_of(physics: CellPhysics) -> int:
-    return EPOCH_NS + physics.steps * int(round(physics.model.opt.timestep * 1e9))
+def stamp_of(physics: CellPhysics, epoch_ns: int = EPOCH_NS) -> int:
+    return epoch_ns + physics.steps * int(round(physics.model.opt.timestep * 1e9))
+
+
+# -- message building: the bag recorder and the live cell (sim/live.py) both use these -----------
+def start_messages(cell: object) -> Messages:
+    """The latched topics of an episode start: instruction, calibration, object descriptions."""
+    descriptions = yaml.safe_dump({int(k): v for k, v in cell.descriptions().items()})
+    return [(topics.INSTRUCTION, messages.string(cell.instruction)),
+            (topics.CALIBRATION, messages.string(cell.calibration().to_yaml())),
+            (topics.OBJECT_DESCRIPTIONS, messages.string(descriptions))]
+
+
+def state_messages(physics: CellPhysics, stamp: int) -> Messages:
+    """One state tick: /xarm/joint_states, /xarm/gripper_states, /xarm/tcp_pose."""
+    position, rotation = physics.tcp_pose()
+    return list(robot_state_messages(physics.q, physics.qd, physics.gripper_drive,
+                                     physics.fingers, position, matrix_to_quaternion(rotation),
+                                     stamp).items())
+
+
+def camera_messages(cell: object, name: str, stamp: int, *, segmentation: bool) -> Messages:
+    """One camera's colour (+ depth) (+ segmentation) images and camera_infos."""
+    images = cell.render(name, segmentation=segmentation)
+    camera = images.camera
+    info = messages.camera_info(camera.intrinsics, stamp, camera.frame_id)
+    out = [(topics.color_topic(name), messages.image(images.rgb, 'rgb8', stamp,
+                                                     camera.frame_id)),
+           (topics.color_info_topic(name), info)]
+    if images.depth is not None:
+        out += [(topics.depth_topic(name), messages.image(
+            depth_to_millimetres(images.depth), '16UC1', stamp, camera.frame_id)),
+            (topics.depth_info_topic(name), info)]
+    if segmentation:
+        out.append((topics.segmentation_topic(name), messages.image(
+            images.segmentation.astype(np.uint16), '16UC1', stamp, camera.frame_id)))
+    return out
+
+
+def frame_messages(cell: object, stamp: int) -> Messages:
+    """One camera tick (10 Hz): the policy's and the side cameras."""
+    return [m for camera in cell.rig.by_role('policy', 'side')
+            for m in camera_messages(cell, camera.name, stamp, segmentation=False)]
+
+
+def rest_messages(cell: object, stamp: int, *, orbit: bool, segmentation: bool) -> Messages:
+    """The extras of a rest frame: segmentation of the policy/side cameras, the orbit views."""
+    out = []
+    if segmentation:
+        for camera in cell.rig.by_role('policy', 'side'):
+            images = cell.render(camera.name, segmentation=True)
+            out.append((topics.segmentation_topic(camera.name), messages.image(
+                images.segmentation.astype(np.uint16), '16UC1', stamp, camera.frame_id)))
+    if orbit:
+        for camera in cell.rig.by_role('orbit'):
+            out += camera_messages(cell, camera.name, stamp, segmentation=segmentation)
+    return out
+
+
+def episode_message(summary: dict) -> tuple[str, object]:
+    """/sim/episode: the episode's summary as YAML."""
+    return topics.EPISODE, messages.string(yaml.safe_dump(summary, sort_keys=False))
+
+
+def topic_specs(cell: object, *, orbit: bool, segmentation: bool) -> list[topics.TopicSpec]:
+    """Every topic a cell with this rig publishes (or a bag of it holds)."""
+    specs = list(topics.cell_topics())
+    for camera in cell.rig.cameras:
+        if camera.role == 'orbit' and not orbit:
+            continue
+        specs += topics.camera_topics(camera.name, depth=camera.depth, segmentation=segmentation)
+    return specs
 
 
 class EpisodeRecorder:
@@ -48,81 +120,39 @@ class EpisodeRecorder:
         self.writer: BagWriter | None = None
         self.frames = 0
 
+    def _write(self, items: Messages, stamp: int) -> None:
+        for topic, msg in items:
+            self.writer.write(topic, msg, stamp)
+
     # -- listener ----------------------------------------------------------------------------
     def on_episode_start(self, cell: object) -> None:
         self.writer = BagWriter(self.path)
-        rig = cell.rig
-        for spec in topics.cell_topics():
+        for spec in topic_specs(cell, orbit=self.orbit, segmentation=self.segmentation):
             self.writer.add_topic(spec)
-        for camera in rig.cameras:
-            if camera.role == 'orbit' and not self.orbit:
-                continue
-            for spec in topics.camera_topics(camera.name, depth=camera.depth,
-                                             segmentation=self.segmentation):
-                self.writer.add_topic(spec)
-        start = stamp_of(cell.physics)
-        self.writer.write(topics.INSTRUCTION, messages.string(cell.instruction), start)
-        self.writer.write(topics.CALIBRATION, messages.string(cell.calibration().to_yaml()),
-                          start)
-        descriptions = yaml.safe_dump({int(k): v for k, v in cell.descriptions().items()})
-        self.writer.write(topics.OBJECT_DESCRIPTIONS, messages.string(descriptions), start)
+        self._write(start_messages(cell), stamp_of(cell.physics))
 
     def on_state(self, physics: CellPhysics) -> None:
         stamp = stamp_of(physics)
-        w = self.writer
-        w.write(topics.JOINT_STATES, messages.joint_state(topics.ARM_JOINTS, physics.q,
-                                                          physics.qd, stamp), stamp)
-        fingers = physics.fingers
-        w.write(topics.GRIPPER_STATES, messages.joint_state(
-            topics.GRIPPER_JOINTS, np.array([physics.gripper_drive, *fingers]), None, stamp),
-            stamp)
-        position, rotation = physics.tcp_pose()
-        w.write(topics.TCP_POSE, messages.pose_stamped(position, matrix_to_quaternion(rotation),
-                                                       stamp, 'base'), stamp)
-
-    def _write_camera(self, name: str, stamp: int, *, segmentation: bool) -> None:
-        images = self.cell.render(name, segmentation=segmentation)
-        camera = images.camera
-        w = self.writer
-        info = messages.camera_info(camera.intrinsics, stamp, camera.frame_id)
-        w.write(topics.color_topic(name), messages.image(images.rgb, 'rgb8', stamp,
-                                                         camera.frame_id), stamp)
-        w.write(topics.color_info_topic(name), info, stamp)
-        if images.depth is not None:
-            w.write(topics.depth_topic(name), messages.image(
-                depth_to_millimetres(images.depth), '16UC1', stamp, camera.frame_id), stamp)
-            w.write(topics.depth_info_topic(name), info, stamp)
-        if segmentation:
-            w.write(topics.segmentation_topic(name), messages.image(
-                images.segmentation.astype(np.uint16), '16UC1', stamp, camera.frame_id), stamp)
+        self._write(state_messages(physics, stamp), stamp)
 
     def on_camera(self, physics: CellPhysics) -> None:
         stamp = stamp_of(physics)
-        for camera in self.cell.rig.by_role('policy', 'side'):
-            self._write_camera(camera.name, stamp, segmentation=False)
+        self._write(frame_messages(self.cell, stamp), stamp)
         self.frames += 1
 
     def on_rest(self, physics: CellPhysics) -> None:
         stamp = stamp_of(physics)
-        if self.segmentation:
-            for camera in self.cell.rig.by_role('policy', 'side'):
-                images = self.cell.render(camera.name, segmentation=True)
-                self.writer.write(topics.segmentation_topic(camera.name), messages.image(
-                    images.segmentation.astype(np.uint16), '16UC1', stamp,
-                    camera.frame_id), stamp)
-        if self.orbit:
-            for camera in self.cell.rig.by_role('orbit'):
-                self._write_camera(camera.name, stamp, segmentation=self.segmentation)
+        self._write(rest_messages(self.cell, stamp, orbit=self.orbit,
+                                  segmentation=self.segmentation), stamp)
 
     # -- end ---------------------------------------------------------------------------------
     def finish(self, summary: dict) -> None:
         """Write /sim/episode and the metadata custom_data, then close the bag."""
-        text = yaml.safe_dump(summary, sort_keys=False)
-        stamp = stamp_of(self.cell.physics)
-        self.writer.write(topics.EPISODE, messages.string(text), stamp)
+        topic, msg = episode_message(summary)
+        self.writer.write(topic, msg, stamp_of(self.cell.physics))
         for key in ('task', 'variation', 'variant', 'seed', 'instruction', 'success'):
             self.writer.set_custom_data(key, str(summary[key]))
-        self.writer.set_custom_data('episode', text)
+        self.writer.set_custom_data('episode', msg.data)
         self.writer.close()
         self.writer = None
 

@@ -1,0 +1,21 @@
+# linear_motion_executor: /gnfactor/keyframe -> a straight-line JointTrajectory + gripper command,
+# monitored until done (suite/executor.py has the state machine; msgs_doc/protocol.md the steps).
+linear_motion_executor:
+  ros__parameters:
+    motion_config: xarm7          # config/xarm7.yaml: limits, TCP, IK, path, timing, gripper
+    # Keyframes outside this box (m, base frame) are rejected before planning: the policy's
+    # scene bounds (config/model_cpu.yaml scene). The planner refuses targets outside its own
+    # (smaller) workspace box of config/xarm7.yaml with reason outside_workspace.
+    workspace_min: [0.05, -0.40, -0.05]
+    workspace_max: [0.85, 0.40, 0.75]
+    stale_after_s: 0.25           # joint states arrive at 100 Hz: 25 missed ones are stale
+    monitor_hz: 50.0
+    arrival_timeout_s: 2.0
+    goal_tolerance_rad: 0.005
+    rest_velocity_rad_s: 0.01
+    gripper_settle_s: 0.15
+    gripper_still_rad: 0.005
+    gripper_timeout_s: 3.0
+    request_steps: false          # true on a real cell: the executor runs the episodes
+    max_steps: 25                 # the paper's evaluation episode length
+    step_timeout_s: 30.0

@@ -1,0 +1,22 @@
+# xarm7_sim: the simulated xArm7. scene '' = the kinematic stand-in (joint, gripper and TCP
+# states at 100 Hz on the node clock, executes trajectories); scene 'cell' = the whole simulated
+# cell live (MuJoCo objects and cameras) and the episode runner of the step protocol.
+xarm7_sim:
+  ros__parameters:
+    scene: ''                     # '' | cell
+    motion_config: xarm7          # limits and gripper of the executed trajectories
+    state_hz: 100.0               # stand-in: state rate (the cell: sim.yaml recording rates)
+    # -- scene: cell -----------------------------------------------------------------------------
+    tasks: [push_button]
+    variations: []                # [] = cycle each task's variations, [v] = all, or one per task
+    episodes_per_task: 1
+    seed: 0                       # episode i of a task uses seed + i
+    variant: train
+    max_steps: 25
+    step_timeout_s: 30.0          # a step request unanswered this long fails (moves on)
+    cameras: true                 # front RGB-D + left/right RGB at the cell's camera rate
+    orbit: false                  # the 19 orbit views at rest frames
+    segmentation: false           # segmentation images at rest frames
+    max_lag_s: 0.5                # physics further behind the clock skips ahead (counted)
+    results_path: ''              # YAML of every episode and the success rates, at the end
+    start_delay_s: 0.0            # wait before the first episode (other nodes start up)

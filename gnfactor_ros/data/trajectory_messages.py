@@ -1,0 +1,147 @@
+"""Arm messages without rclpy: joint plans <-> trajectory_msgs/JointTrajectory, the gripper
+command (std_msgs/Float64) and the arm, gripper and TCP state topics of msgs_doc/topics.md.
+
+A JointTrajectory carries no gripper: the executor sends the gripper's drive target separately
+on GRIPPER_COMMAND once the arm has arrived (xArm's gripper is its own device), so a plan read
+back from a message gets the gripper command its caller passes (the arm's current one: a
+trajectory never moves the gripper). Header stamp 0 means "start now" (trajectory_msgs' rule);
+an EMPTY trajectory (no points) is the controllers' convention for "stop and hold now".
+The state builders are the single place the cell topics are built: the bag recorder, the live
+simulated cell and the kinematic stand-in all publish through them, so their topics match.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from gnfactor_ros.data import messages, topics
+from gnfactor_ros.motion.plan import GripperCommand, JointTrajectoryPlan, TrajectoryPoint
+from gnfactor_ros.suite.rejection import Rejected
+
+JOINT_TRAJECTORY = 'trajectory_msgs/msg/JointTrajectory'
+FLOAT64 = 'std_msgs/msg/Float64'
+BOOL = 'std_msgs/msg/Bool'
+_T = messages.TYPESTORE.types
+
+
+def _duration(seconds: float) -> object:
+    sec = math.floor(seconds)
+    nanosec = int(round((seconds - sec) * 1e9))
+    if nanosec >= 1_000_000_000:          # rounding up to the next whole second
+        sec, nanosec = sec + 1, nanosec - 1_000_000_000
+    return _T['builtin_interfaces/msg/Duration'](sec=int(sec), nanosec=nanosec)
+
+
+def _seconds(duration: object) -> float:
+    return int(duration.sec) + int(duration.nanosec) * 1e-9
+
+
+def trajectory_msg(plan: JointTrajectoryPlan, stamp_ns: int = 0) -> object:
+    """trajectory_msgs/JointTrajectory of a plan (stamp 0: the controller starts it on receipt)."""
+    points = [_T['trajectory_msgs/msg/JointTrajectoryPoint'](
+        positions=np.array(p.positions, dtype=np.float64),
+        velocities=np.array(p.velocities, dtype=np.float64),
+        accelerations=np.array(p.accelerations, dtype=np.float64),
+        effort=np.zeros(0), time_from_start=_duration(p.time_from_start))
+        for p in plan.points]
+    return _T[JOINT_TRAJECTORY](header=messages.header(stamp_ns),
+                                joint_names=list(plan.joint_names), points=points)
+
+
+def empty_trajectory(joint_names: tuple[str, ...] = topics.ARM_JOINTS) -> object:
+    """The stop command: a trajectory without points (the arm holds where it is)."""
+    return _T[JOINT_TRAJECTORY](header=messages.header(0), joint_names=list(joint_names),
+                                points=[])
+
+
+def is_stop(msg: object) -> bool:
+    return len(msg.points) == 0
+
+
+def plan_from_msg(msg: object, joint_names: tuple[str, ...],
+                  gripper: GripperCommand) -> JointTrajectoryPlan:
+    """The plan of a JointTrajectory for an arm with `joint_names` (any order in the message).
+
+    Raises Rejected('unknown_joint_names' / 'missing_joint_names' / 'duplicate_joint_names')
+    naming the joints; sizes, NaN, limits and the start point are the executing arm's checks.
+    """
+    names = tuple(msg.joint_names)
+    unknown = [n for n in names if n not in joint_names]
+    if unknown:
+        raise Rejected('unknown_joint_names', f'trajectory joint names {unknown} are not '
+                       f'joints of this arm (expected {list(joint_names)})')
+    if len(set(names)) != len(names):
+        raise Rejected('duplicate_joint_names', f'trajectory joint names {list(names)} '
+                       'name a joint twice')
+    missing = [n for n in joint_names if n not in names]
+    if missing:
+        raise Rejected('missing_joint_names', f'trajectory lacks joints {missing} (a '
+                       f'trajectory must command all of {list(joint_names)})')
+    points = tuple(TrajectoryPoint(tuple(map(float, p.positions)), tuple(map(float, p.velocities)),
+                                   tuple(map(float, p.accelerations)), _seconds(p.time_from_start))
+                   for p in msg.points)
+    return JointTrajectoryPlan(joint_names=names, points=points, gripper=gripper)
+
+
+def gripper_command_msg(drive_rad: float) -> object:
+    """std_msgs/Float64: the xArm gripper's drive_joint target (0.0 open .. 0.85 closed)."""
+    return _T[FLOAT64](data=float(drive_rad))
+
+
+def gripper_command_from_msg(msg: object) -> float:
+    """The drive target of a gripper command (Rejected 'bad_gripper_command' outside 0..0.85)."""
+    value = float(msg.data)
+    if not math.isfinite(value) or not 0.0 <= value <= topics.DRIVE_CLOSED_RAD:
+        raise Rejected('bad_gripper_command', f'gripper command {value}: expected a drive '
+                       f'target in [0, {topics.DRIVE_CLOSED_RAD}] rad')
+    return value
+
+
+def joint_positions(msg: object, joint_names: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (J,) and velocities (J,) of a JointState in joint_names' order.
+
+    Missing velocities read as zeros (JointState allows an empty velocity array). Raises
+    Rejected('bad_joint_state') when a joint is missing or a value is not finite.
+    """
+    names = list(msg.name)
+    missing = [n for n in joint_names if n not in names]
+    position = np.asarray(msg.position, dtype=np.float64)
+    velocity = np.asarray(msg.velocity, dtype=np.float64)
+    if missing or len(position) != len(names) or len(velocity) not in (0, len(names)):
+        raise Rejected('bad_joint_state', f'joint state names {names} with {len(position)} '
+                       f'positions, {len(velocity)} velocities: expected {list(joint_names)} '
+                       'with one position (and velocity) each')
+    order = [names.index(n) for n in joint_names]
+    q = position[order]
+    qd = velocity[order] if len(velocity) else np.zeros(len(joint_names))
+    if not (np.isfinite(q).all() and np.isfinite(qd).all()):
+        raise Rejected('bad_joint_state', f'joint state {q.tolist()} / {qd.tolist()} contains '
+                       'NaN/inf')
+    return q, qd
+
+
+def gripper_drive(msg: object) -> float:
+    """The drive_joint position of a /xarm/gripper_states message (Rejected when absent)."""
+    (q, _) = joint_positions(msg, topics.GRIPPER_JOINTS[:1])
+    return float(q[0])
+
+
+def finger_positions(drive_rad: float, travel_m: float) -> np.ndarray:
+    """Both fingers' openings (2,) m (0 closed .. travel open) of a drive joint position."""
+    opening = travel_m * (1.0 - np.clip(drive_rad / topics.DRIVE_CLOSED_RAD, 0.0, 1.0))
+    return np.array([opening, opening])
+
+
+def robot_state_messages(positions: np.ndarray, velocities: np.ndarray, drive_rad: float,
+                         fingers: np.ndarray, tcp_position: np.ndarray,
+                         tcp_quaternion_xyzw: np.ndarray, stamp: int) -> dict[str, object]:
+    """{topic: message} of one state tick: joint states (7,), gripper states, TCP pose."""
+    return {
+        topics.JOINT_STATES: messages.joint_state(topics.ARM_JOINTS, positions, velocities,
+                                                  stamp),
+        topics.GRIPPER_STATES: messages.joint_state(
+            topics.GRIPPER_JOINTS, np.array([drive_rad, *fingers]), None, stamp),
+        topics.TCP_POSE: messages.pose_stamped(tcp_position, tcp_quaternion_xyzw, stamp, 'base'),
+    }

@@ -1,0 +1,120 @@
+"""linear_motion_executor: keyframe -> straight-line JointTrajectory + gripper, monitored to done.
+
+Thin over gnfactor_ros.suite.executor (MotionExecutor: the state machine and every check) and,
+with request_steps, the episodes of a real cell with suite.episodes.CellEpisodes.
+Subscribes /gnfactor/keyframe, /xarm/joint_states, /xarm/gripper_states, the emergency stop
+(and /instruction with request_steps); publishes the trajectory controller's JointTrajectory
+(stamp 0 = start now; empty = stop), /xarm/gripper_command (Float64 drive target), the latched
+/gnfactor/motion_status (and /gnfactor/step_request with request_steps).
+"""
+
+from __future__ import annotations
+
+import sys
+
+from gnfactor_ros.core.scene import ConfigError
+from gnfactor_ros.data import messages, topics
+from gnfactor_ros.data import trajectory_messages as tm
+from gnfactor_ros.motion.config import load_motion_config
+from gnfactor_ros.motion.planner import LinearMotionPlanner
+from gnfactor_ros.ros import qos
+from gnfactor_ros.ros.node import run_node, StartupError, SuiteNode
+from gnfactor_ros.suite.episodes import CellEpisodes
+from gnfactor_ros.suite.executor import ExecutorConfig, MotionExecutor, Outputs
+from gnfactor_ros.suite.protocol import (EMERGENCY_STOP, GRIPPER_COMMAND, KEYFRAME,
+                                         KeyframeCommand, MOTION_STATUS, STEP_REQUEST,
+                                         StepRequest, TRAJECTORY)
+
+
+class LinearMotionExecutorNode(SuiteNode):
+    def __init__(self) -> None:
+        super().__init__('linear_motion_executor', ExecutorConfig)
+        c = self.config
+        try:
+            planner = LinearMotionPlanner(load_motion_config(c.motion_config))
+        except ConfigError as error:
+            raise StartupError(str(error)) from None
+        self.logic = MotionExecutor(c, planner)
+        self._trajectory = self.raw_publisher(TRAJECTORY, tm.JOINT_TRAJECTORY, qos.STATE)
+        self._gripper = self.raw_publisher(GRIPPER_COMMAND, tm.FLOAT64, qos.STATE)
+        self._status = self.raw_publisher(MOTION_STATUS, messages.STRING, qos.STATUS)
+        self.raw_subscription(KEYFRAME, messages.JOINT_STATE, qos.STATE, self._on_keyframe)
+        self.raw_subscription(topics.JOINT_STATES, messages.JOINT_STATE, qos.STATE,
+                              self._on_joint_state)
+        self.raw_subscription(topics.GRIPPER_STATES, messages.JOINT_STATE, qos.STATE,
+                              lambda m: self.logic.on_gripper_state(m, self._now()))
+        self.raw_subscription(EMERGENCY_STOP, tm.BOOL, qos.LATCHED, self._on_estop)
+        self.episodes = None
+        if c.request_steps:
+            self.episodes = CellEpisodes(max_steps=c.max_steps, step_timeout_s=c.step_timeout_s)
+            self._request = self.raw_publisher(STEP_REQUEST, messages.STRING, qos.LATCHED)
+            self.raw_subscription(topics.INSTRUCTION, messages.STRING, qos.LATCHED,
+                                  lambda _: self._ask(self.episodes.on_instruction(
+                                      self.now_ns())))
+        self.create_timer(1.0 / c.monitor_hz, lambda: self.guarded(self._tick, where='monitor'))
+        self.get_logger().info(f'planning with {c.motion_config}, keyframes inside '
+                               f'{list(c.workspace_min)}..{list(c.workspace_max)}'
+                               + (', requesting steps' if c.request_steps else ''))
+
+    def _now(self) -> float:
+        return self.now_ns() * 1e-9
+
+    def _on_keyframe(self, msg: object) -> None:
+        self.health.count('keyframes')
+        out = self.logic.on_keyframe(msg, self._now())
+        if out.trajectory is not None:
+            stamp = messages.stamp_ns(msg)
+            if stamp > 0:
+                self.health.latency('camera_to_trajectory', (self.now_ns() - stamp) * 1e-9)
+            k = KeyframeCommand.from_msg(msg)
+            self.get_logger().info(f'episode {k.episode} step {k.step}: {out.status.message}')
+        self._apply(out)
+
+    def _on_joint_state(self, msg: object) -> None:
+        self.logic.on_joint_state(msg, self._now())
+        if self.episodes is not None and not self.episodes.ready:
+            self._ask(self.episodes.on_joint_states(self.now_ns()))
+
+    def _on_estop(self, msg: object) -> None:
+        self._apply(self.logic.on_emergency_stop(bool(msg.data), self._now()))
+
+    def _tick(self) -> None:
+        self._apply(self.logic.tick(self._now()))
+        self.health.fault = self.logic.fault(self._now())
+        if self.episodes is not None:
+            self._ask(self.episodes.tick(self.now_ns()))
+
+    def _apply(self, out: Outputs) -> None:
+        """Publish what the state machine decided, in order: stop, trajectory, gripper, status."""
+        if out.stop:
+            self._trajectory(tm.empty_trajectory(self.logic.joint_names))
+            self.health.count('stops')
+        if out.trajectory is not None:
+            self._trajectory(tm.trajectory_msg(out.trajectory))
+            self.health.count('trajectories')
+        if out.gripper is not None:
+            self._gripper(tm.gripper_command_msg(out.gripper))
+        if out.status is not None:
+            self._status(out.status.to_msg())
+            self.health.count(f'status.{out.status.state}')
+            if out.status.state in ('refused', 'stopped'):
+                self.get_logger().warning(f'{out.status.state} [{out.status.reason}] episode '
+                                          f'{out.status.episode} step {out.status.step}: '
+                                          f'{out.status.message}')
+            if self.episodes is not None:
+                self._ask(self.episodes.on_status(out.status, self.now_ns()))
+        if out.rejection is not None:
+            self.reject(out.rejection.cause, str(out.rejection))
+
+    def _ask(self, request: StepRequest | None) -> None:
+        if request is not None:
+            self._request(request.to_msg())
+            self.get_logger().info(f'requesting episode {request.episode} step {request.step}')
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(LinearMotionExecutorNode, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,268 @@
+"""The arm behind the xarm7_sim node: the kinematic stand-in, or the whole cell run in real time.
+
+Both take trajectories, gripper commands and the emergency stop as messages and turn time into
+the cell topics of msgs_doc/topics.md (built by sim/recorder.py's builders, so a live cell and
+a bag carry identical messages):
+- StandInArm: motion.standin.XArm7StandIn alone, no scene. Each advance(now) is one state tick
+  (the node's 100 Hz timer): joint states, gripper states, TCP pose (Pinocchio FK), stamped now.
+- LiveCell: a SimCell episode (MuJoCo objects, physical fingers, cameras). advance(now) steps
+  physics until its clock has caught up with `now` (stamps = the episode's start + sim time, so
+  latency = now - stamp means something); the arm follows the accepted plan sample by sample
+  through an XArm7StandIn on sim time (motion.plan.sample_plan at every physics step, exactly
+  what physics.follow writes), the fingers servo to the commanded drive. A lag beyond
+  max_lag_s (a stalled process) is skipped, not replayed: the clock jumps, stamps stay monotonic.
+Both check a trajectory as the arm's controller would (joint names, sizes, NaN, limits, the first
+point at the current joints, not busy: the stand-in's checks) and reject it with a cause; an
+empty trajectory stops and holds; the emergency stop halts at once (the next state holds) and
+rejects motion until it is released.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gnfactor_ros.core.rotation import matrix_to_quaternion
+from gnfactor_ros.data import messages
+from gnfactor_ros.data import trajectory_messages as tm
+from gnfactor_ros.motion.config import MotionConfig
+from gnfactor_ros.motion.plan import GripperCommand
+from gnfactor_ros.motion.robot import XArm7Model
+from gnfactor_ros.motion.standin import XArm7StandIn
+from gnfactor_ros.sim import recorder
+from gnfactor_ros.sim.physics import CellPhysics
+from gnfactor_ros.suite.params import param
+from gnfactor_ros.suite.rejection import Rejected
+
+Messages = recorder.Messages
+SCENES = ('', 'cell')
+
+
+@dataclass(frozen=True)
+class XArm7SimConfig:
+    """Parameters of xarm7_sim (defaults: config/xarm7_sim.yaml)."""
+
+    scene: str = param("'' = the kinematic stand-in only; 'cell' = the simulated cell live, "
+                       'which also runs the episodes')
+    motion_config: str = param('motion config (limits, gripper) under config/ or a YAML path')
+    state_hz: float = param('stand-in: joint/gripper/TCP state rate (the cell: config/sim.yaml)')
+    tasks: tuple[str, ...] = param('cell: the tasks to run, in order')
+    variations: tuple[int, ...] = param("cell: [] cycles each task's variations, [v] uses v "
+                                        'for all, else one per task')
+    episodes_per_task: int = param('cell: episodes of each task')
+    seed: int = param('cell: episode i of a task uses seed + i')
+    variant: str = param('cell: scene variant (train or a test variant)')
+    max_steps: int = param('cell: steps per episode before it is scored')
+    step_timeout_s: float = param('cell: a step request unanswered this long counts as failed')
+    cameras: bool = param('cell: publish front RGB-D and left/right RGB at the camera rate')
+    orbit: bool = param('cell: publish the orbit views at rest frames')
+    segmentation: bool = param('cell: publish segmentation images at rest frames')
+    max_lag_s: float = param('cell: physics further behind the clock than this skips ahead')
+    results_path: str = param("cell: YAML results file written at the end ('' = none)")
+    start_delay_s: float = param('cell: wait this long before the first episode')
+
+    def __post_init__(self) -> None:
+        if self.scene not in SCENES:
+            raise ValueError(f'scene={self.scene!r}: expected one of {list(SCENES)}')
+        if not self.state_hz > 0 or not self.step_timeout_s > 0 or not self.max_lag_s > 0:
+            raise ValueError(f'state_hz={self.state_hz}, step_timeout_s={self.step_timeout_s},'
+                             f' max_lag_s={self.max_lag_s}: expected > 0')
+        if self.max_steps < 1 or self.episodes_per_task < 1 or self.start_delay_s < 0:
+            raise ValueError(f'max_steps={self.max_steps}, episodes_per_task='
+                             f'{self.episodes_per_task}, start_delay_s={self.start_delay_s}: '
+                             'expected >= 1, >= 1, >= 0')
+        if self.scene and not self.tasks:
+            raise ValueError("tasks=[]: scene 'cell' needs at least one task")
+
+
+class _ArmFrontEnd:
+    """Trajectory / gripper / e-stop handling shared by both arms (times in sim seconds)."""
+
+    def __init__(self) -> None:
+        self.arm: XArm7StandIn | None = None
+        self.halted = False
+
+    def _time(self, now_ns: int) -> float:
+        raise NotImplementedError
+
+    def _set_gripper(self, drive_rad: float, t: float) -> None:
+        raise NotImplementedError
+
+    def _freeze_gripper(self, t: float) -> None:
+        raise NotImplementedError
+
+    def on_trajectory(self, msg: object, now_ns: int) -> str:
+        """Start (or, empty, stop) a trajectory; Rejected with a cause when it cannot run."""
+        self._ready()
+        t = self._time(now_ns)
+        if tm.is_stop(msg):
+            self.arm.halt(t, gripper=False)
+            return 'empty trajectory: stopped, holding'
+        if self.halted:
+            raise Rejected('emergency_stop', 'trajectory while the emergency stop is active')
+        stamp = messages.stamp_ns(msg)
+        if stamp > now_ns:
+            raise Rejected('delayed_start', f'trajectory header stamp {stamp} is in the future '
+                           f'(now {now_ns}): only stamp 0 (start now) is supported')
+        state = self.arm.state(t)
+        plan = tm.plan_from_msg(msg, self.arm.joint_names, GripperCommand(
+            state.gripper_open, state.gripper_position))
+        accepted = self.arm.execute(plan, t)
+        if not accepted.accepted:
+            busy = accepted.reason.startswith('busy')
+            raise Rejected('busy' if busy else 'invalid_trajectory',
+                           f'trajectory rejected: {accepted.reason}')
+        return accepted.reason
+
+    def _ready(self) -> None:
+        if self.arm is None:
+            raise Rejected('not_ready', 'no episode is running yet')
+
+    def on_gripper_command(self, msg: object, now_ns: int) -> float:
+        self._ready()
+        drive = tm.gripper_command_from_msg(msg)
+        if self.halted:
+            raise Rejected('emergency_stop', 'gripper command while the emergency stop is active')
+        self._set_gripper(drive, self._time(now_ns))
+        return drive
+
+    def on_emergency_stop(self, active: bool, now_ns: int) -> None:
+        """True: halt arm and gripper where they are now and stay halted until False."""
+        if active and not self.halted and self.arm is not None:
+            t = self._time(now_ns)
+            self.arm.halt(t)
+            self._freeze_gripper(t)
+        self.halted = bool(active)
+
+
+class StandInArm(_ArmFrontEnd):
+    """The kinematic xArm7 stand-in on the node's clock (no scene)."""
+
+    def __init__(self, config: MotionConfig, *, finger_travel_m: float, start_ns: int) -> None:
+        super().__init__()
+        self.arm = XArm7StandIn(config, now=0.0)
+        self.model = XArm7Model(config)
+        self.finger_travel_m = finger_travel_m
+        self.start_ns = int(start_ns)
+        self._t = 0.0
+
+    def _time(self, now_ns: int) -> float:
+        # The stand-in's clock never runs backwards, even if the node's clock does.
+        self._t = max(self._t, (int(now_ns) - self.start_ns) * 1e-9)
+        return self._t
+
+    def _set_gripper(self, drive_rad: float, t: float) -> None:
+        self.arm.command_gripper(drive_rad, t)
+
+    def _freeze_gripper(self, t: float) -> None:
+        pass                                  # halt() stopped the stand-in's gripper already
+
+    def advance(self, now_ns: int) -> Messages:
+        """One state tick stamped now_ns."""
+        state = self.arm.state(self._time(now_ns))
+        q = np.array(state.positions)                                  # (7,)
+        pose = self.model.fk(q)
+        fingers = tm.finger_positions(state.gripper_position, self.finger_travel_m)
+        return list(tm.robot_state_messages(q, np.array(state.velocities),
+                                            state.gripper_position, fingers, pose.position,
+                                            matrix_to_quaternion(pose.rotation),
+                                            int(now_ns)).items())
+
+
+class LiveCell(_ArmFrontEnd):
+    """A SimCell stepped in real time (see the module docstring); also its tick listener."""
+
+    def __init__(self, cell: object, *, cameras: bool = True, orbit: bool = False,
+                 segmentation: bool = False, max_lag_s: float = 0.5) -> None:
+        super().__init__()
+        self.cell = cell
+        self.cameras, self.orbit, self.segmentation = cameras, orbit, segmentation
+        self.max_lag_s = max_lag_s
+        self.epoch_ns = 0
+        self.frames = 0
+        self.last_frame_ns: int | None = None
+        self.skipped_s = 0.0
+        self._outbox: Messages = []
+
+    @property
+    def physics(self) -> CellPhysics:
+        return self.cell.physics
+
+    @property
+    def stamp_ns(self) -> int:
+        return recorder.stamp_of(self.physics, self.epoch_ns)
+
+    # -- episode -----------------------------------------------------------------------------
+    def reset(self, task: str, variation: int, seed: int, variant: str,
+              now_ns: int) -> Messages:
+        """Start an episode whose sim time 0 is now_ns: its latched topics and first frame."""
+        self.epoch_ns = int(now_ns)
+        self.frames, self.last_frame_ns, self._outbox = 0, None, []
+        self.cell.listeners = [self]
+        self.cell.reset(task, variation, seed, variant)
+        physics = self.physics
+        self.arm = XArm7StandIn(self.cell.motion_config, positions=physics.q.copy(),
+                                now=physics.time)
+        return self._take()
+
+    def rest(self) -> Messages:
+        """The rest-frame extras (orbit views, segmentation) of the current frame, if enabled."""
+        if self.orbit or self.segmentation:
+            self.physics.rest()
+        return self._take()
+
+    def finish(self, summary: dict) -> Messages:
+        self.cell.listeners = []
+        return [recorder.episode_message(summary)]
+
+    # -- real time ---------------------------------------------------------------------------
+    def _time(self, now_ns: int) -> float:
+        self._outbox += self.advance(now_ns)
+        return self.physics.time
+
+    def advance(self, now_ns: int) -> Messages:
+        """Step physics up to now_ns; the messages of the state ticks and frames passed."""
+        physics = self.physics
+        dt_ns = int(round(physics.model.opt.timestep * 1e9))
+        target = (int(now_ns) - self.epoch_ns) // dt_ns
+        lag_s = (target - physics.steps) * dt_ns * 1e-9
+        if lag_s > self.max_lag_s:
+            self.epoch_ns += (target - physics.steps) * dt_ns
+            self.skipped_s += lag_s
+            target = physics.steps
+        dt = physics.model.opt.timestep
+        while physics.steps < target:
+            state = self.arm.state((physics.steps + 1) * dt)
+            physics.step_arm(np.array(state.positions), np.array(state.velocities))
+        return self._take()
+
+    def _take(self) -> Messages:
+        out, self._outbox = self._outbox, []
+        return out
+
+    def _set_gripper(self, drive_rad: float, t: float) -> None:
+        travel = self.cell.config.gripper.finger_travel_m
+        self.physics.finger_target = float(tm.finger_positions(drive_rad, travel)[0])
+
+    def _freeze_gripper(self, t: float) -> None:
+        self.physics.finger_target = self.physics.finger_servo()
+
+    # -- tick listener (SimCell / CellPhysics call these) -------------------------------------
+    def on_episode_start(self, cell: object) -> None:
+        self._outbox += recorder.start_messages(cell)
+
+    def on_state(self, physics: CellPhysics) -> None:
+        self._outbox += recorder.state_messages(physics, self.stamp_ns)
+
+    def on_camera(self, physics: CellPhysics) -> None:
+        if self.cameras:
+            stamp = self.stamp_ns
+            self._outbox += recorder.frame_messages(self.cell, stamp)
+            self.frames += 1
+            self.last_frame_ns = stamp
+
+    def on_rest(self, physics: CellPhysics) -> None:
+        if self.orbit or self.segmentation:
+            self._outbox += recorder.rest_messages(self.cell, self.stamp_ns, orbit=self.orbit,
+                                                   segmentation=self.segmentation)

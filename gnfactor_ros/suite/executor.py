@@ -1,0 +1,245 @@
+"""The linear motion executor's state machine, without rclpy (the node feeds it messages).
+
+Phases: idle -> moving -> (gripping) -> idle. Every input carries `now` (seconds on the node's
+clock), so tests drive it without sleeping.
+- on_keyframe in idle: reject (status 'rejected', reason = the cause, nothing sent) a malformed
+  keyframe, a duplicate (episode, step) (one already planned), one that arrives while another
+  step runs ('busy'), during an emergency stop, without joint states or with stale ones (none
+  received for stale_after_s), or outside the workspace box. Else plan from the latest joints:
+  a refusal -> 'refused' (reason = the planner's Refusal value); a plan -> the trajectory is
+  sent, 'executing', phase moving.
+- tick (monitor_hz) while moving: e-stop -> stop (an empty trajectory) + 'stopped'
+  'emergency_stop'; joint states stale -> stop + 'stopped' 'joint_states_stale'; at the goal
+  (every joint within goal_tolerance_rad, at rest, the plan's duration elapsed) -> if the
+  keyframe's gripper state differs from the reported one (data.topics.gripper_open of the drive
+  joint) send the gripper command and go gripping, else 'done'; past duration +
+  arrival_timeout_s -> stop + 'stopped' 'goal_timeout'.
+- tick while gripping: e-stop / stale as above; 'done' once the drive has been still (range <
+  gripper_still_rad over gripper_settle_s, at least gripper_settle_s after the command) and it
+  reads the new open flag or has moved (a grasped object stalls it half-closed); past
+  gripper_timeout_s -> 'stopped' 'gripper_timeout'.
+- on_emergency_stop(True) while moving or gripping stops at once (no wait for the tick).
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from gnfactor_ros.data import topics
+from gnfactor_ros.data import trajectory_messages as tm
+from gnfactor_ros.motion.plan import JointTrajectoryPlan
+from gnfactor_ros.suite.params import param
+from gnfactor_ros.suite.protocol import KEYFRAME_FIELDS, KeyframeCommand, MotionStatus
+from gnfactor_ros.suite.rejection import Rejected
+
+PHASES = ('idle', 'moving', 'gripping')
+
+
+@dataclass(frozen=True)
+class ExecutorConfig:
+    """Parameters of linear_motion_executor (defaults: config/linear_motion_executor.yaml)."""
+
+    motion_config: str = param('motion config name under config/ or a YAML path (planner)')
+    workspace_min: tuple[float, ...] = param('keyframe positions below this (x, y, z) m, '
+                                             'base frame, are rejected')
+    workspace_max: tuple[float, ...] = param('keyframe positions above this (x, y, z) m are '
+                                             'rejected')
+    stale_after_s: float = param('joint states older than this are stale: keyframes are '
+                                 'rejected and a running motion is stopped')
+    monitor_hz: float = param('rate of the execution monitor')
+    arrival_timeout_s: float = param('a motion not at its goal this long after its planned '
+                                     'duration is stopped (goal_timeout)')
+    goal_tolerance_rad: float = param('at the goal: every joint within this of the last point')
+    rest_velocity_rad_s: float = param('at rest: every joint slower than this')
+    gripper_settle_s: float = param('the gripper is settled once its drive was still this long')
+    gripper_still_rad: float = param('still: the drive moved less than this within the settle '
+                                     'window')
+    gripper_timeout_s: float = param('a gripper move not settled this long after the command '
+                                     'is stopped (gripper_timeout)')
+    request_steps: bool = param('also run episodes on a real cell: publish step requests '
+                                '(suite/episodes.py CellEpisodes)')
+    max_steps: int = param('request_steps: steps per episode')
+    step_timeout_s: float = param('request_steps: a step request unanswered this long fails')
+
+    def __post_init__(self) -> None:
+        lo, hi = np.array(self.workspace_min), np.array(self.workspace_max)
+        if lo.shape != (3,) or hi.shape != (3,) or np.any(lo >= hi):
+            raise ValueError(f'workspace_min={list(self.workspace_min)}, workspace_max='
+                             f'{list(self.workspace_max)}: expected 3 numbers each, min < max')
+        for name in ('stale_after_s', 'monitor_hz', 'arrival_timeout_s', 'goal_tolerance_rad',
+                     'rest_velocity_rad_s', 'gripper_settle_s', 'gripper_still_rad',
+                     'gripper_timeout_s', 'step_timeout_s'):
+            if not getattr(self, name) > 0:
+                raise ValueError(f'{name}={getattr(self, name)}: expected > 0')
+        if self.max_steps < 1:
+            raise ValueError(f'max_steps={self.max_steps}: expected >= 1')
+
+
+@dataclass(frozen=True)
+class Outputs:
+    """What one input makes the node send, in this order: stop, trajectory, gripper, status."""
+
+    stop: bool = False                          # an empty JointTrajectory (hold now)
+    trajectory: JointTrajectoryPlan | None = None
+    gripper: float | None = None                # drive_joint target, rad
+    status: MotionStatus | None = None
+    rejection: Rejected | None = None           # counted on /diagnostics by the node
+
+
+def _episode_step(msg: object) -> tuple[int, int]:
+    """(episode, step) of a keyframe message as far as readable, else (-1, -1)."""
+    try:
+        values = dict(zip(msg.name, msg.position))
+        e, s = float(values['episode']), float(values['step'])
+        if math.isfinite(e) and math.isfinite(s):
+            return int(e), int(s)
+    except (KeyError, TypeError, ValueError):
+        pass
+    return -1, -1
+
+
+class MotionExecutor:
+    """See the module docstring. `planner`: a motion.planner.LinearMotionPlanner."""
+
+    def __init__(self, config: ExecutorConfig, planner: object) -> None:
+        self.config = config
+        self.planner = planner
+        self.joint_names = tuple(planner.joint_names)
+        self.phase = 'idle'
+        self.estop = False
+        self.q: np.ndarray | None = None            # (7,) latest joint positions
+        self.qd: np.ndarray | None = None           # (7,)
+        self.joints_at = -math.inf
+        self.drives: collections.deque = collections.deque(maxlen=500)   # (time, drive rad)
+        self._handled: set[tuple[int, int]] = set()
+        self.current: KeyframeCommand | None = None
+        self.plan: JointTrajectoryPlan | None = None
+        self._sent_at = self._gripper_at = 0.0
+        self._drive_at_command = 0.0
+
+    # -- inputs ------------------------------------------------------------------------------
+    def on_joint_state(self, msg: object, now: float) -> None:
+        self.q, self.qd = tm.joint_positions(msg, self.joint_names)
+        self.joints_at = now
+
+    def on_gripper_state(self, msg: object, now: float) -> None:
+        self.drives.append((now, tm.gripper_drive(msg)))
+
+    def on_emergency_stop(self, active: bool, now: float) -> Outputs:
+        self.estop = bool(active)
+        if self.estop and self.phase != 'idle':
+            return self._stop('emergency_stop', 'emergency stop')
+        return Outputs()
+
+    def on_keyframe(self, msg: object, now: float) -> Outputs:
+        try:
+            keyframe = KeyframeCommand.from_msg(msg)
+        except ValueError as error:
+            episode, step = _episode_step(msg) if tuple(msg.name) == KEYFRAME_FIELDS else (-1, -1)
+            return self._reject(episode, step, 'malformed_keyframe', str(error))
+        e, s = keyframe.episode, keyframe.step
+        c = self.config
+        if (e, s) in self._handled:
+            return self._reject(e, s, 'duplicate_step', f'episode {e} step {s} was handled '
+                                'already')
+        if self.phase != 'idle':
+            return self._reject(e, s, 'busy', f'executing episode {self.current.episode} step '
+                                f'{self.current.step} ({self.phase})')
+        if self.estop:
+            return self._reject(e, s, 'emergency_stop', 'the emergency stop is active')
+        if self.q is None:
+            return self._reject(e, s, 'no_joint_states', 'no joint states received yet')
+        if now - self.joints_at > c.stale_after_s:
+            return self._reject(e, s, 'joint_states_stale', f'the last joint state is '
+                                f'{now - self.joints_at:.3f} s old (> {c.stale_after_s} s)')
+        p = keyframe.position
+        if np.any(p < np.array(c.workspace_min)) or np.any(p > np.array(c.workspace_max)):
+            return self._reject(e, s, 'outside_workspace', f'position {np.round(p, 4).tolist()}'
+                                f' m is outside {list(c.workspace_min)} .. '
+                                f'{list(c.workspace_max)}')
+        self._handled.add((e, s))
+        result = self.planner.plan(self.q, p, keyframe.quaternion_xyzw, keyframe.gripper_open)
+        if not result.ok:
+            return Outputs(status=MotionStatus(e, s, 'refused', result.refusal.value,
+                                               result.message))
+        self.phase, self.current, self.plan, self._sent_at = 'moving', keyframe, result.plan, now
+        return Outputs(trajectory=result.plan,
+                       status=MotionStatus(e, s, 'executing', '', result.message))
+
+    def fault(self, now: float) -> str:
+        """A standing problem for /diagnostics ('' when none)."""
+        if self.estop:
+            return 'emergency stop active'
+        if self.q is not None and now - self.joints_at > self.config.stale_after_s:
+            return f'joint states stale ({now - self.joints_at:.2f} s old)'
+        return ''
+
+    # -- monitor -----------------------------------------------------------------------------
+    def tick(self, now: float) -> Outputs:
+        c = self.config
+        if self.phase == 'idle':
+            return Outputs()
+        if self.estop:
+            return self._stop('emergency_stop', 'emergency stop')
+        if now - self.joints_at > c.stale_after_s:
+            return self._stop('joint_states_stale', f'no joint state for '
+                              f'{now - self.joints_at:.3f} s (> {c.stale_after_s} s)')
+        if self.phase == 'moving':
+            return self._monitor_motion(now)
+        return self._monitor_gripper(now)
+
+    def _monitor_motion(self, now: float) -> Outputs:
+        c = self.config
+        error = float(np.abs(self.q - np.array(self.plan.points[-1].positions)).max())
+        speed = float(np.abs(self.qd).max())
+        elapsed = now - self._sent_at
+        if (elapsed >= self.plan.duration and self.joints_at >= self._sent_at
+                and error <= c.goal_tolerance_rad and speed <= c.rest_velocity_rad_s):
+            wanted = self.plan.gripper
+            drive = self.drives[-1][1] if self.drives else None
+            if drive is not None and bool(topics.gripper_open(drive)) == wanted.open:
+                return self._finish('done', '', 'at the goal')
+            self.phase, self._gripper_at = 'gripping', now
+            self._drive_at_command = drive if drive is not None else math.nan
+            return Outputs(gripper=wanted.position)
+        if elapsed > self.plan.duration + c.arrival_timeout_s:
+            return self._stop('goal_timeout', f'{error:.4f} rad from the goal, moving at '
+                              f'{speed:.3f} rad/s, {elapsed:.2f} s after the start (plan '
+                              f'{self.plan.duration:.2f} s)')
+        return Outputs()
+
+    def _monitor_gripper(self, now: float) -> Outputs:
+        c = self.config
+        since = now - self._gripper_at
+        window = [d for t, d in self.drives if t >= now - c.gripper_settle_s]
+        if since >= c.gripper_settle_s and window and self.drives[-1][0] >= self._gripper_at:
+            drive = window[-1]
+            still = max(window) - min(window) < c.gripper_still_rad
+            reached = bool(topics.gripper_open(drive)) == self.plan.gripper.open
+            moved = not abs(drive - self._drive_at_command) < c.gripper_still_rad
+            if still and (reached or moved):
+                return self._finish('done', '', f'at the goal, gripper drive {drive:.3f} rad'
+                                    f' ({"open" if topics.gripper_open(drive) else "closed"})')
+        if since > c.gripper_timeout_s:
+            return self._finish('stopped', 'gripper_timeout', f'the gripper did not settle '
+                                f'within {c.gripper_timeout_s} s')
+        return Outputs()
+
+    # -- endings -----------------------------------------------------------------------------
+    def _finish(self, state: str, reason: str, message: str, stop: bool = False) -> Outputs:
+        k = self.current
+        self.phase, self.current, self.plan = 'idle', None, None
+        return Outputs(stop=stop, status=MotionStatus(k.episode, k.step, state, reason, message))
+
+    def _stop(self, reason: str, message: str) -> Outputs:
+        return self._finish('stopped', reason, message, stop=True)
+
+    @staticmethod
+    def _reject(episode: int, step: int, cause: str, message: str) -> Outputs:
+        return Outputs(status=MotionStatus(episode, step, 'rejected', cause, message),
+                       rejection=Rejected(cause, f'keyframe episode {episode} step {step}: '
+                                          f'{message}'))

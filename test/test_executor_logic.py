@@ -1,0 +1,271 @@
+"""The executor's state machine on an injected clock, closed over the real planner and stand-in,
+and the step sequencing of the episode runners."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from gnfactor_ros.data import messages, topics
+from gnfactor_ros.data import trajectory_messages as tm
+from gnfactor_ros.motion.config import load_motion_config
+from gnfactor_ros.motion.planner import LinearMotionPlanner
+from gnfactor_ros.motion.standin import XArm7StandIn
+from gnfactor_ros.suite.episodes import CellEpisodes, episode_plan, StepSequencer
+from gnfactor_ros.suite.executor import ExecutorConfig, MotionExecutor
+from gnfactor_ros.suite.params import load_node_config
+from gnfactor_ros.suite.protocol import KeyframeCommand, MotionStatus
+
+TARGET = np.array([0.4, 0.1, 0.25])
+UNREACHABLE = np.array([0.69, 0.39, 0.03])     # inside both boxes, 0.8 m out at table height
+
+
+@pytest.fixture(scope='module')
+def planner():
+    return LinearMotionPlanner(load_motion_config())
+
+
+def keyframe(planner, position=TARGET, *, gripper_open=True, episode=0, step=0):
+    down = planner.model.fk(planner.model.home).quaternion
+    return KeyframeCommand(episode, step, np.asarray(position, dtype=float), down,
+                           gripper_open, False, 123).to_msg()
+
+
+class Loop:
+    """The executor and the stand-in on one clock: states in, commands out, 50 Hz ticks."""
+
+    def __init__(self, planner, *, stall_drive=None, **overrides):
+        config = load_node_config(ExecutorConfig, 'linear_motion_executor', overrides)
+        self.executor = MotionExecutor(config, planner)
+        self.arm = XArm7StandIn(planner.config, now=0.0)
+        self.t = 100.0
+        self.offset = self.t
+        self.stall_drive = stall_drive              # the gripper stalls here (a grasped block)
+        self.trajectories, self.stops, self.grippers, self.statuses = [], [], [], []
+        self.follow = True
+        self.feed()
+
+    def feed(self):
+        s = self.arm.state(self.t - self.offset)
+        self.executor.on_joint_state(messages.joint_state(
+            topics.ARM_JOINTS, np.array(s.positions), np.array(s.velocities), 0), self.t)
+        drive = s.gripper_position
+        if self.stall_drive is not None:
+            drive = min(drive, self.stall_drive)
+        self.executor.on_gripper_state(messages.joint_state(
+            topics.GRIPPER_JOINTS, np.array([drive, 0.02, 0.02]), None, 0), self.t)
+
+    def apply(self, out):
+        now = self.t - self.offset
+        if out.stop:
+            self.stops.append(self.t)
+            self.arm.halt(now, gripper=False)
+        if out.trajectory is not None:
+            msg = tm.trajectory_msg(out.trajectory)       # through the wire format
+            plan = tm.plan_from_msg(msg, topics.ARM_JOINTS, out.trajectory.gripper)
+            self.trajectories.append(plan)
+            if self.follow:
+                state = self.arm.state(now)
+                plan = dataclasses.replace(plan, gripper=dataclasses.replace(
+                    plan.gripper, position=state.gripper_position))
+                assert self.arm.execute(plan, now).accepted
+        if out.gripper is not None:
+            self.grippers.append(out.gripper)
+            assert self.arm.command_gripper(out.gripper, now).accepted
+        if out.status is not None:
+            self.statuses.append(out.status)
+        return out
+
+    def keyframe(self, msg):
+        return self.apply(self.executor.on_keyframe(msg, self.t))
+
+    def run(self, seconds, *, feed=True, until_finished=True):
+        end, before = self.t + seconds, len(self.statuses)
+        while self.t < end:
+            self.t += 0.02
+            if feed:
+                self.feed()
+            self.apply(self.executor.tick(self.t))
+            if until_finished and len(self.statuses) > before and self.statuses[-1].finished:
+                break
+        return self.statuses[-1]
+
+
+def test_a_reachable_keyframe_is_executed_and_done_at_the_target(planner):
+    loop = Loop(planner)
+    out = loop.keyframe(keyframe(planner))
+    assert out.status.state == 'executing' and len(loop.trajectories) == 1
+    status = loop.run(5.0)
+    assert status.state == 'done' and (status.episode, status.step) == (0, 0)
+    assert loop.grippers == [] and loop.stops == []             # already open: no command
+    tcp = planner.model.fk(np.array(loop.arm.state(loop.t - loop.offset).positions))
+    assert np.linalg.norm(tcp.position - TARGET) < 1e-3
+    assert loop.t - 100.0 >= loop.trajectories[0].duration       # not before the plan's end
+
+
+def test_closing_the_gripper_waits_until_it_reads_closed_and_settles(planner):
+    loop = Loop(planner)
+    loop.keyframe(keyframe(planner, gripper_open=False))
+    status = loop.run(6.0)
+    assert status.state == 'done' and loop.grippers == [0.85]
+    state = loop.arm.state(loop.t - loop.offset)
+    assert state.gripper_position == pytest.approx(0.85)         # fully closed, not just 10 %
+
+
+def test_a_gripper_stalled_on_an_object_counts_as_done(planner):
+    loop = Loop(planner, stall_drive=0.4)                          # reads half closed = closed
+    loop.keyframe(keyframe(planner, gripper_open=False))
+    assert loop.run(6.0).state == 'done'
+    stalled = Loop(planner, stall_drive=0.03)                      # still reads open
+    stalled.keyframe(keyframe(planner, gripper_open=False))
+    assert stalled.run(6.0).state == 'done'                        # moved, then still
+
+
+def test_a_gripper_that_never_moves_times_out(planner):
+    loop = Loop(planner, stall_drive=0.0, gripper_timeout_s=0.5)
+    loop.keyframe(keyframe(planner, gripper_open=False))
+    status = loop.run(6.0)
+    assert (status.state, status.reason) == ('stopped', 'gripper_timeout')
+
+
+def test_an_unreachable_keyframe_is_refused_with_the_planners_reason(planner):
+    loop = Loop(planner)
+    out = loop.keyframe(keyframe(planner, UNREACHABLE))
+    assert (out.status.state, out.status.reason) == ('refused', 'unreachable')
+    assert 'IK' in out.status.message and out.trajectory is None and out.rejection is None
+    assert loop.executor.phase == 'idle'
+
+
+@pytest.mark.parametrize('case', ['malformed', 'outside', 'no_states', 'stale', 'estop'])
+def test_bad_keyframes_and_conditions_are_rejected_and_nothing_is_sent(planner, case):
+    loop = Loop(planner)
+    msg = keyframe(planner, episode=2, step=3)
+    cause = {'malformed': 'malformed_keyframe', 'outside': 'outside_workspace',
+             'no_states': 'no_joint_states', 'stale': 'joint_states_stale',
+             'estop': 'emergency_stop'}[case]
+    if case == 'malformed':
+        msg.position[1] = np.nan
+    elif case == 'outside':
+        msg = keyframe(planner, [0.4, 0.0, 0.9], episode=2, step=3)
+    elif case == 'no_states':
+        loop.executor = MotionExecutor(loop.executor.config, planner)
+    elif case == 'stale':
+        loop.t += 0.3
+    else:
+        loop.executor.on_emergency_stop(True, loop.t)
+    out = loop.keyframe(msg)
+    assert (out.status.state, out.status.reason) == ('rejected', cause)
+    assert (out.status.episode, out.status.step) == (2, 3)        # read even when malformed
+    assert out.rejection.cause == cause and out.trajectory is None and out.gripper is None
+    assert loop.executor.phase == 'idle'
+
+
+def test_busy_and_duplicate_keyframes_are_rejected(planner):
+    loop = Loop(planner)
+    loop.keyframe(keyframe(planner))
+    loop.run(0.2)
+    busy = loop.keyframe(keyframe(planner, [0.45, -0.1, 0.2], step=1))
+    assert (busy.status.reason, busy.status.step) == ('busy', 1) and busy.trajectory is None
+    again = loop.keyframe(keyframe(planner))
+    assert again.status.reason == 'duplicate_step' and again.trajectory is None
+    assert loop.run(5.0).state == 'done'
+    assert loop.keyframe(keyframe(planner)).status.reason == 'duplicate_step'
+    assert loop.keyframe(keyframe(planner, [0.45, -0.1, 0.2], step=1)).trajectory is not None
+
+
+def test_stale_joint_states_mid_motion_stop_the_arm(planner):
+    loop = Loop(planner)
+    loop.keyframe(keyframe(planner))
+    loop.run(0.5)
+    start = loop.t
+    status = loop.run(1.0, feed=False)
+    assert (status.state, status.reason) == ('stopped', 'joint_states_stale')
+    assert len(loop.stops) == 1 and 0.25 <= loop.stops[0] - start <= 0.25 + 0.03
+
+
+def test_an_emergency_stop_mid_motion_stops_at_once(planner):
+    loop = Loop(planner)
+    loop.keyframe(keyframe(planner))
+    loop.run(0.5)
+    out = loop.apply(loop.executor.on_emergency_stop(True, loop.t))
+    assert out.stop and (out.status.state, out.status.reason) == ('stopped', 'emergency_stop')
+    held = loop.arm.state(loop.t - loop.offset).positions
+    loop.run(1.0, until_finished=False)
+    assert loop.arm.state(loop.t - loop.offset).positions == held
+    loop.executor.on_emergency_stop(False, loop.t)
+    assert loop.keyframe(keyframe(planner, step=1)).status.state == 'executing'
+
+
+def test_an_arm_that_does_not_follow_times_out(planner):
+    loop = Loop(planner, arrival_timeout_s=0.5)
+    loop.follow = False
+    loop.keyframe(keyframe(planner))
+    status = loop.run(5.0)
+    assert (status.state, status.reason) == ('stopped', 'goal_timeout') and loop.stops
+    assert loop.t - 100.0 >= loop.trajectories[0].duration + 0.5
+
+
+def test_the_config_rejects_a_bad_workspace():
+    with pytest.raises(ValueError, match='workspace_min'):
+        load_node_config(ExecutorConfig, 'linear_motion_executor',
+                         {'workspace_min': [0.9, 0.0, 0.0]})
+
+
+# -- episodes -------------------------------------------------------------------------------------
+S = 1_000_000_000
+
+
+def status(episode, step, state, reason=''):
+    return MotionStatus(episode, step, state, reason)
+
+
+def test_sequencer_requests_steps_until_success_or_max_steps():
+    seq = StepSequencer(max_steps=3, step_timeout_s=5.0)
+    first = seq.begin(0, 0, 99)
+    assert (first.episode, first.step, first.observe_after_ns) == (0, 0, 99)
+    assert not seq.ends_step(status(0, 0, 'executing'), 1)
+    assert not seq.ends_step(status(0, 1, 'done'), 1)                 # not the outstanding step
+    assert not seq.ends_step(status(0, 0, 'rejected', 'duplicate_step'), 1)
+    assert seq.ends_step(status(0, 0, 'done'), 2)
+    second = seq.next(False, 2, 150)
+    assert (second.step, second.observe_after_ns) == (1, 150)
+    assert seq.ends_step(status(0, 1, 'refused', 'unreachable'), 3)
+    assert seq.next(True, 3, 160) is None                             # success ends it
+    assert seq.tally.steps == 2 and seq.tally.refusals == 1
+    seq.begin(1, 10, 0)
+    for step in range(3):
+        assert seq.ends_step(status(1, step, 'done'), 11)
+        request = seq.next(False, 11, 0)
+    assert request is None and seq.tally.steps == 3                   # max_steps
+
+
+def test_an_unanswered_request_times_out_and_the_runner_moves_on():
+    seq = StepSequencer(max_steps=5, step_timeout_s=2.0)
+    seq.begin(0, 0, 0)
+    assert not seq.timed_out(int(1.9 * S))
+    assert seq.timed_out(2 * S) and seq.tally.timeouts == 1
+    assert seq.next(False, 2 * S, 0).step == 1
+    assert not seq.ends_step(status(0, 1, 'executing'), int(3.5 * S))  # restarts the timeout
+    assert not seq.timed_out(int(5.0 * S)) and seq.timed_out(int(5.5 * S))
+
+
+def test_cell_episodes_start_with_instructions_and_joint_states():
+    runner = CellEpisodes(max_steps=2, step_timeout_s=5.0)
+    assert runner.on_instruction(1) is None                           # no joint states yet
+    request = runner.on_joint_states(2)
+    assert (request.episode, request.step) == (0, 0)
+    assert runner.on_status(status(0, 0, 'done'), 3).step == 1
+    assert runner.on_status(status(0, 1, 'stopped', 'goal_timeout'), 4) is None
+    assert (runner.on_instruction(5).episode, runner.sequencer.request.step) == (1, 0)
+
+
+def test_episode_plan_cycles_or_fixes_variations():
+    counts = {'push_button': 4, 'open_drawer': 3}
+    cycle = episode_plan(('push_button', 'open_drawer'), (), 3, 5, 'train', counts)
+    assert [(e.task, e.variation, e.seed) for e in cycle] == [
+        ('push_button', 1, 5), ('push_button', 2, 6), ('push_button', 3, 7),
+        ('open_drawer', 2, 5), ('open_drawer', 0, 6), ('open_drawer', 1, 7)]
+    assert {e.variation for e in episode_plan(('push_button',), (2,), 2, 0, 'train', counts)} \
+        == {2}
+    with pytest.raises(ValueError, match='variation 3 of open_drawer'):
+        episode_plan(('push_button', 'open_drawer'), (0, 3), 1, 0, 'train', counts)

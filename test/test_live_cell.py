@@ -1,0 +1,180 @@
+"""The simulated cell live: trajectories tracked in real time, bag-identical messages, and the
+scene episode runner over a real LiveCell."""
+
+import numpy as np
+import pytest
+import yaml
+
+from gnfactor_ros.core.rotation import quaternion_angular_distance
+from gnfactor_ros.data import messages, topics
+from gnfactor_ros.data import trajectory_messages as tm
+from gnfactor_ros.data.bag_reader import read_messages
+from gnfactor_ros.sim.cell import SimCell
+from gnfactor_ros.sim.live import LiveCell
+from gnfactor_ros.sim.recorder import EPOCH_NS, EpisodeRecorder
+from gnfactor_ros.sim.tasks.base import keyframe, top_down
+from gnfactor_ros.suite.episodes import EpisodeSpec, SceneEpisodes
+from gnfactor_ros.suite.protocol import MotionStatus, STEP_REQUEST, StepRequest
+from gnfactor_ros.suite.rejection import Rejected
+
+MS = 1_000_000
+TARGET = keyframe(np.array([0.35, 0.1, 0.15]), top_down(0.3), True, False)
+
+
+@pytest.fixture(scope='module')
+def cell():
+    cell = SimCell(render='none')
+    yield cell
+    cell.close()
+
+
+def plan_to(cell, target):
+    result = cell.planner.plan(cell.physics.q, target.position, target.quaternion_xyzw,
+                               target.gripper_open)
+    assert result.ok, result.message
+    return result.plan
+
+
+def run(live, start_ns, seconds, step_ns=10 * MS):
+    out = []
+    for now in range(start_ns + step_ns, start_ns + int(seconds * 1e9) + 1, step_ns):
+        out += live.advance(now)
+    return out
+
+
+def latest(items, topic):
+    return [m for t, m in items if t == topic][-1]
+
+
+def test_a_planned_keyframe_is_tracked_and_the_gripper_closes(cell):
+    live = LiveCell(cell, cameras=False)
+    t0 = 5 * 10**18
+    first = live.reset('push_button', 0, 0, 'train', t0)
+    wanted = {topics.INSTRUCTION, topics.CALIBRATION, topics.JOINT_STATES, topics.TCP_POSE}
+    assert {t for t, _ in first} >= wanted
+    plan = plan_to(cell, TARGET)
+    assert 'executing' in live.on_trajectory(tm.trajectory_msg(plan), t0)
+    with pytest.raises(Rejected) as busy:
+        live.on_trajectory(tm.trajectory_msg(plan), t0 + 5 * MS)
+    assert busy.value.cause == 'busy'
+    out = run(live, t0, plan.duration + 0.1)
+    states = [m for t, m in out if t == topics.JOINT_STATES]
+    assert len(states) == pytest.approx((plan.duration + 0.1) * 100, abs=1)   # 100 Hz
+    assert messages.stamp_ns(states[-1]) <= t0 + int((plan.duration + 0.1) * 1e9)
+    position, quaternion = messages.pose_arrays(latest(out, topics.TCP_POSE))
+    assert np.linalg.norm(position - TARGET.position) < 1e-3
+    assert quaternion_angular_distance(quaternion, TARGET.quaternion_xyzw) < np.radians(1)
+    now = t0 + int((plan.duration + 0.1) * 1e9)
+    live.on_gripper_command(tm.gripper_command_msg(0.85), now)
+    out = run(live, now, 0.3)
+    drive = tm.gripper_drive(latest(out, topics.GRIPPER_STATES))
+    assert not topics.gripper_open(drive) and drive > 0.8           # nothing between the fingers
+
+
+def test_live_messages_equal_what_the_recorder_writes(cell, tmp_path):
+    # The recorder's run: SimCell's own physics.follow of the plan as it arrives from the wire
+    # (time_from_start in whole nanoseconds), then two more frames at rest.
+    recorder = EpisodeRecorder(cell, tmp_path / 'bag', orbit=False, segmentation=False)
+    cell.listeners = [recorder]
+    try:
+        cell.reset('slide_block', 1, 3)
+        msg = tm.trajectory_msg(plan_to(cell, TARGET))
+        wire = tm.plan_from_msg(msg, topics.ARM_JOINTS, plan_to(cell, TARGET).gripper)
+        cell.physics.follow(wire.arrays(), False)
+        cell.physics.run_to_tick(cell.physics.camera_tick + 2)
+        recorder.finish({'task': 'slide_block', 'variation': 1, 'variant': 'train', 'seed': 3,
+                         'instruction': cell.instruction, 'success': False})
+    finally:
+        cell.listeners = []
+    bag = [(m.topic, m.log_time_ns, m.msg) for m in read_messages(tmp_path / 'bag')
+           if m.topic != topics.EPISODE]
+    end = max(stamp for _, stamp, _ in bag)
+    assert len(bag) > 700                         # 2.4 s of states at 100 Hz and frames at 10 Hz
+
+    live = LiveCell(cell)
+    out = live.reset('slide_block', 1, 3, 'train', EPOCH_NS)
+    live.on_trajectory(msg, EPOCH_NS)
+    out += run(live, EPOCH_NS, (end - EPOCH_NS) * 1e-9)
+    ours = [(t, m) for t, m in out]
+    assert [t for t, _ in ours] == [t for t, _, _ in bag]              # same topics, same order
+    for (topic, msg), (_, stamp, theirs) in zip(ours, bag):
+        if topic in (topics.INSTRUCTION, topics.CALIBRATION, topics.OBJECT_DESCRIPTIONS):
+            assert msg.data == theirs.data
+            continue
+        assert messages.stamp_ns(msg) == stamp, topic
+        if stamp < EPOCH_NS + wire.duration * 1e9:       # while moving: bit for bit
+            assert messages.serialize(msg) == messages.serialize(theirs), (topic, stamp)
+        else:   # at rest: the stand-in holds the last point, follow() its interpolation of it
+            assert close(msg, theirs), (topic, stamp)
+
+
+def close(ours, theirs):
+    if ours.__msgtype__ == messages.JOINT_STATE:
+        return (ours.name == theirs.name and np.allclose(ours.position, theirs.position,
+                                                         rtol=0, atol=1e-12)
+                and np.allclose(ours.velocity, theirs.velocity, rtol=0, atol=1e-12))
+    if ours.__msgtype__ == messages.POSE_STAMPED:
+        return all(np.allclose(a, b, rtol=0, atol=1e-12)
+                   for a, b in zip(messages.pose_arrays(ours), messages.pose_arrays(theirs)))
+    return messages.serialize(ours) == messages.serialize(theirs)
+
+
+def test_the_emergency_stop_holds_the_arm_and_rejects_motion(cell):
+    live = LiveCell(cell, cameras=False)
+    t0 = 10**18
+    live.reset('push_button', 0, 0, 'train', t0)
+    plan = plan_to(cell, TARGET)
+    live.on_trajectory(tm.trajectory_msg(plan), t0)
+    run(live, t0, 0.5)
+    live.on_emergency_stop(True, t0 + 500 * MS)
+    held = cell.physics.q.copy()
+    out = run(live, t0 + 500 * MS, 0.3)
+    assert all(np.array_equal(m.position, held) for t, m in out if t == topics.JOINT_STATES)
+    with pytest.raises(Rejected) as error:
+        live.on_gripper_command(tm.gripper_command_msg(0.85), t0 + 900 * MS)
+    assert error.value.cause == 'emergency_stop'
+    live.on_emergency_stop(False, t0 + 900 * MS)
+    live.on_trajectory(tm.empty_trajectory(), t0 + 900 * MS)          # stop: still holding
+    assert np.array_equal(cell.physics.q, held)
+
+
+def test_a_stall_is_skipped_not_replayed(cell):
+    live = LiveCell(cell, cameras=False, max_lag_s=0.5)
+    live.reset('push_button', 0, 0, 'train', 0)
+    live.advance(100 * MS)
+    out = live.advance(3_000 * MS)                                     # the process stalled
+    assert out == [] and live.skipped_s == pytest.approx(2.9, abs=0.01)
+    stamps = [messages.stamp_ns(m) for t, m in live.advance(3_100 * MS)
+              if t == topics.JOINT_STATES]
+    assert len(stamps) == 10 and stamps[-1] == 3_100 * MS              # back on the clock
+
+
+def test_scene_episodes_request_steps_score_and_move_on(cell):
+    live = LiveCell(cell, cameras=True)
+    runner = SceneEpisodes(live, [EpisodeSpec('push_button', 0, 1), EpisodeSpec('turn_tap', 1, 2)],
+                           max_steps=2, step_timeout_s=1.0)
+    t0 = 7 * 10**18
+    out = runner.start(t0)
+    request = StepRequest.from_msg(latest(out, STEP_REQUEST))
+    first_frame = messages.stamp_ns(latest(out, topics.color_topic('front')))
+    assert (request.episode, request.step, request.observe_after_ns) == (0, 0, first_frame - 1)
+    assert runner.on_status(MotionStatus(0, 0, 'executing'), t0) == []
+    out = runner.tick(t0 + 300 * MS)
+    out += runner.on_status(MotionStatus(0, 0, 'done'), t0 + 300 * MS)
+    request = StepRequest.from_msg(latest(out, STEP_REQUEST))
+    assert (request.step, request.observe_after_ns) == (1, live.last_frame_ns)
+    assert live.last_frame_ns == t0 + 300 * MS                          # the latest frame
+    out = runner.tick(t0 + 1400 * MS)                                  # step 1 never answered
+    summary = yaml.safe_load(latest(out, topics.EPISODE).data)
+    assert summary['task'] == 'push_button' and summary['success'] is False
+    assert summary['steps'] == 2 and summary['outcomes'] == ['done', 'timeout']
+    assert latest(out, topics.INSTRUCTION).data == cell.instruction   # the next episode
+    request = StepRequest.from_msg(latest(out, STEP_REQUEST))
+    assert (request.episode, request.step) == (1, 0)
+    out = runner.on_status(MotionStatus(1, 0, 'refused', 'unreachable'), t0 + 1500 * MS)
+    out += runner.on_status(MotionStatus(1, 1, 'rejected', 'malformed_keyframe'),
+                            t0 + 1600 * MS)
+    assert runner.done and yaml.safe_load(latest(out, topics.EPISODE).data)['refusals'] == 1
+    results = runner.results()
+    assert results['success_rate'] == {'push_button': 0.0, 'turn_tap': 0.0}
+    assert [e['seed'] for e in results['episodes']] == [1, 2]

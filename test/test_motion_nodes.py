@@ -1,0 +1,285 @@
+"""linear_motion_executor + xarm7_sim over real DDS: keyframes executed, refused, rejected,
+stopped by stale joint states and by the emergency stop; and one scored episode on the live
+simulated cell."""
+
+import os
+import re
+import signal
+import time
+
+import numpy as np
+import pytest
+import yaml
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from gnfactor_ros.core.rotation import quaternion_angular_distance
+from gnfactor_ros.data import messages, topics
+from gnfactor_ros.data import trajectory_messages as tm
+from gnfactor_ros.motion.config import load_motion_config
+from gnfactor_ros.motion.robot import XArm7Model
+from gnfactor_ros.ros import qos
+from gnfactor_ros.suite import protocol
+from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, diagnostic_values
+from gnfactor_ros.suite.protocol import KeyframeCommand, MotionStatus, StepRequest
+from ros_probe import private_domain_id, Probe, start_node, use_domain, wait_for
+
+# Every status, also two published back to back (the latched profile keeps only the last).
+STATUS_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+DOWN = XArm7Model(load_motion_config()).fk(np.array(load_motion_config().robot.home)).quaternion
+STATUS = protocol.MOTION_STATUS
+
+
+class Rig:
+    """Both nodes and a probe that records their topics and publishes keyframes."""
+
+    def __init__(self, probe, executor, sim):
+        self.probe, self.nodes = probe, (executor, sim)
+        self.sim = sim
+        for topic, msgtype, profile in (
+                (topics.JOINT_STATES, messages.JOINT_STATE, qos.STATE),
+                (topics.TCP_POSE, messages.POSE_STAMPED, qos.STATE),
+                (protocol.TRAJECTORY, tm.JOINT_TRAJECTORY, qos.STATE),
+                (STATUS, messages.STRING, STATUS_QOS),
+                (protocol.DIAGNOSTICS, DIAGNOSTIC_ARRAY, qos.STATE)):
+            probe.subscribe(topic, msgtype, profile)
+        self._keyframe = probe.publisher(protocol.KEYFRAME, messages.JOINT_STATE, qos.STATE)
+        self.trajectory = probe.publisher(protocol.TRAJECTORY, tm.JOINT_TRAJECTORY, qos.STATE)
+        self.estop = probe.publisher(protocol.EMERGENCY_STOP, tm.BOOL, qos.LATCHED)
+        node = probe.node
+        self.wait(lambda: node.count_subscribers(protocol.KEYFRAME) >= 1
+                  and node.count_subscribers(protocol.TRAJECTORY) >= 2, 30, 'both nodes up')
+        self.wait(lambda: self.diagnostics('linear_motion_executor') is not None, 20,
+                  'executor diagnostics')
+        self.step = 0
+
+    def wait(self, condition, timeout, what):
+        return wait_for(condition, timeout, what, self.nodes)
+
+    def statuses(self, step):
+        return [s for s in map(MotionStatus.from_msg, self.probe.messages(STATUS))
+                if s.step == step]
+
+    def finished(self, step, timeout=15):
+        return self.wait(lambda: next((s for s in self.statuses(step) if s.finished), None),
+                         timeout, f'step {step} to finish')
+
+    def send(self, position, *, gripper_open=True, edit=None):
+        self.step += 1
+        msg = KeyframeCommand(0, self.step, np.asarray(position, dtype=float), DOWN,
+                              gripper_open, False, self.probe.now_ns()).to_msg()
+        if edit:
+            edit(msg)
+        self._keyframe(msg)
+        return self.step
+
+    def joints(self):
+        return [(messages.stamp_ns(m), np.array(m.position))
+                for m in self.probe.messages(topics.JOINT_STATES)]
+
+    def still_for(self, seconds):
+        """The arm's joint states do not change over the next `seconds`."""
+        time.sleep(0.05)
+        before = self.joints()[-1][1]
+        time.sleep(seconds)
+        return all(np.array_equal(q, before) for _, q in self.joints()[-int(seconds * 90):])
+
+    def diagnostics(self, node):
+        """The latest key/values `node` reported on /diagnostics, None before its first."""
+        found = [diagnostic_values(m).get(f'gnfactor_ros: {node}')
+                 for m in self.probe.messages(protocol.DIAGNOSTICS)]
+        return next((v for v in reversed(found) if v is not None), None)
+
+
+@pytest.fixture(scope='module')
+def rig(tmp_path_factory):
+    log_dir = tmp_path_factory.mktemp('motion_nodes')
+    domain = private_domain_id()
+    use_domain(domain, log_dir)
+    sim = start_node('xarm7_sim', domain, log_dir)
+    executor = start_node('linear_motion_executor', domain, log_dir)
+    probe = Probe('motion_probe')
+    try:
+        yield Rig(probe, executor, sim)
+    finally:
+        probe.close()
+        codes = executor.stop(), sim.stop()
+    assert codes == (0, 0), executor.output()[-2000:] + sim.output()[-2000:]
+
+
+def test_a_reachable_keyframe_ends_at_the_target(rig):
+    target = np.array([0.4, 0.1, 0.25])
+    step = rig.send(target)
+    status = rig.finished(step)
+    assert status.state == 'done', status
+    assert [s.state for s in rig.statuses(step)] == ['executing', 'done']
+    time.sleep(0.05)
+    position, quaternion = messages.pose_arrays(rig.probe.messages(topics.TCP_POSE)[-1])
+    assert np.linalg.norm(position - target) < 1e-3
+    assert quaternion_angular_distance(quaternion, DOWN) < np.radians(1)
+
+
+def test_an_unreachable_keyframe_is_refused_and_nothing_moves(rig):
+    sent = len(rig.probe.messages(protocol.TRAJECTORY))
+    step = rig.send([0.69, 0.39, 0.03])
+    status = rig.finished(step)
+    assert (status.state, status.reason) == ('refused', 'unreachable') and 'IK' in status.message
+    assert rig.still_for(0.3) and len(rig.probe.messages(protocol.TRAJECTORY)) == sent
+
+
+def test_nan_and_outside_workspace_keyframes_are_rejected_and_counted(rig):
+    sent = len(rig.probe.messages(protocol.TRAJECTORY))
+    nan = rig.send([0.4, 0.0, 0.3], edit=lambda m: m.position.__setitem__(2, np.nan))
+    outside = rig.send([0.4, 0.0, 0.95])
+    assert (rig.finished(nan).reason, rig.finished(outside).reason) == (
+        'malformed_keyframe', 'outside_workspace')
+    values = rig.wait(lambda: (v := rig.diagnostics('linear_motion_executor') or {}).get(
+        'rejected.outside_workspace') == '1' and v, 5, 'rejections on /diagnostics')
+    assert values['rejected.malformed_keyframe'] == '1'
+    assert len(rig.probe.messages(protocol.TRAJECTORY)) == sent
+    assert rig.nodes[0].poll() is None
+
+
+def test_a_trajectory_with_unknown_joints_is_rejected_by_the_sim(rig):
+    q = rig.joints()[-1][1]
+    msg = tm.empty_trajectory()
+    msg.joint_names = [*msg.joint_names[:6], 'wrist_roll']
+    msg.points = [messages.TYPESTORE.types['trajectory_msgs/msg/JointTrajectoryPoint'](
+        positions=q + 0.1, velocities=np.zeros(7), accelerations=np.zeros(7),
+        effort=np.zeros(0), time_from_start=tm._duration(1.0))]
+    rig.trajectory(msg)
+    rig.wait(lambda: (rig.diagnostics('xarm7_sim') or {}).get('rejected.unknown_joint_names')
+             == '1', 5, 'the sim to count the rejection')
+    assert rig.still_for(0.3) and np.array_equal(rig.joints()[-1][1], q)
+    assert 'wrist_roll' in rig.sim.output()
+
+
+def test_an_emergency_stop_halts_the_arm_within_one_control_period(rig):
+    step = rig.send([0.45, -0.12, 0.22])
+    rig.wait(lambda: rig.statuses(step), 5, 'executing')
+    time.sleep(0.5)
+    pressed = rig.probe.now_ns()
+    rig.estop(protocol.emergency_stop(True))
+    status = rig.finished(step, 5)
+    assert (status.state, status.reason) == ('stopped', 'emergency_stop')
+    time.sleep(0.3)
+    states = rig.joints()
+    received = int(re.findall(r'emergency stop ACTIVE: halted at (\d+) ns', rig.sim.output())[-1])
+    moving = [t for (t, q), (_, p) in zip(states[1:], states) if not np.array_equal(q, p)]
+    assert any(received - 50_000_000 < t < received for t in moving)   # it was moving
+    # The first state after the e-stop arrived holds, and so does every later one ...
+    after = [(t, q) for t, q in states if t > received]
+    assert all(np.array_equal(q, after[0][1]) for _, q in after)
+    # ... and it came within one control period (+ one of timer jitter) of the e-stop's arrival;
+    # DDS delivered the e-stop in (received - pressed), on a loaded machine tens of ms.
+    assert after[0][0] - received <= 20_000_000, (after[0][0] - received) * 1e-6
+    assert 0 < received - pressed < 200_000_000
+    assert rig.send([0.4, 0.1, 0.25]) and rig.finished(rig.step).reason == 'emergency_stop'
+    rig.estop(protocol.emergency_stop(False))
+    time.sleep(0.2)
+
+
+def test_stale_joint_states_stop_the_motion(rig):
+    target = np.array([0.55, -0.2, 0.35])           # a long move (> 2 s): paused mid-way
+    sent = len(rig.probe.messages(protocol.TRAJECTORY))
+    step = rig.send(target)
+    rig.wait(lambda: rig.statuses(step), 5, 'executing')
+    time.sleep(0.3)
+    os.kill(rig.sim.pid, signal.SIGSTOP)
+    try:
+        status = rig.finished(step, 5)
+        trajectories = rig.probe.messages(protocol.TRAJECTORY)
+    finally:
+        os.kill(rig.sim.pid, signal.SIGCONT)
+    assert (status.state, status.reason) == ('stopped', 'joint_states_stale')
+    assert len(trajectories) == sent + 2 and tm.is_stop(trajectories[-1])
+    assert rig.still_for(0.3)                      # the sim got the stop once it woke up
+    position, _ = messages.pose_arrays(rig.probe.messages(topics.TCP_POSE)[-1])
+    assert np.linalg.norm(position - target) > 0.01
+
+
+def test_a_scene_episode_is_run_and_scored(tmp_path):
+    from gnfactor_ros.sim.cell import SimCell
+    task, variation, seed = 'push_button', 1, 3
+    cell = SimCell(render='none')
+    cell.reset(task, variation, seed)
+    expert = cell.expert_keyframes()
+    cell.close()
+    domain = private_domain_id()
+    use_domain(domain, tmp_path)
+    results = tmp_path / 'results.yaml'
+    sim = start_node('xarm7_sim', domain, tmp_path, scene='cell', tasks=[task],
+                     variations=[variation], seed=seed, max_steps=len(expert),
+                     results_path=str(results), step_timeout_s=20.0)
+    executor = start_node('linear_motion_executor', domain, tmp_path)
+    probe = Probe('policy_probe')
+    nodes = (sim, executor)
+    try:
+        probe.subscribe(protocol.STEP_REQUEST, messages.STRING, qos.LATCHED)
+        probe.subscribe(topics.EPISODE, messages.STRING, qos.LATCHED)
+        probe.subscribe(topics.color_topic('front'), messages.IMAGE, qos.SENSOR)
+        keyframes = probe.publisher(protocol.KEYFRAME, messages.JOINT_STATE, qos.STATE)
+        wait_for(lambda: probe.node.count_subscribers(protocol.KEYFRAME), 30, 'executor', nodes)
+        answered = set()
+        deadline = time.monotonic() + 50
+        while not probe.messages(topics.EPISODE) and time.monotonic() < deadline:
+            for request in map(StepRequest.from_msg, probe.messages(protocol.STEP_REQUEST)):
+                if (request.episode, request.step) not in answered:
+                    answered.add((request.episode, request.step))
+                    k = expert[request.step]
+                    keyframes(KeyframeCommand(request.episode, request.step, k.position,
+                                              k.quaternion_xyzw, k.gripper_open,
+                                              k.ignore_collision,
+                                              request.observe_after_ns + 1).to_msg())
+            time.sleep(0.02)
+        summary = yaml.safe_load(wait_for(lambda: probe.messages(topics.EPISODE), 1,
+                                          '/sim/episode', (executor,))[-1].data)
+        # Success ends the episode as soon as the task's check passes (pressed: before retreat).
+        assert summary['success'] is True and 1 <= summary['steps'] <= len(expert)
+        assert summary['outcomes'] == ['done'] * summary['steps']
+        frames = probe.messages(topics.color_topic('front'))
+        assert frames and abs(messages.stamp_ns(frames[-1]) - probe.now_ns()) < 1e9  # live
+        assert wait_for(lambda: sim.poll() is not None, 10, 'xarm7_sim to exit') and \
+            sim.poll() == 0
+        written = yaml.safe_load(results.read_text())
+        assert written['success_rate'] == {task: 1.0}
+        assert written['episodes'][0]['seed'] == seed
+    finally:
+        probe.close()
+        executor.stop()
+        sim.stop()
+
+
+def test_request_steps_runs_the_episodes_of_a_real_cell(tmp_path):
+    domain = private_domain_id()
+    use_domain(domain, tmp_path)
+    executor = start_node('linear_motion_executor', domain, tmp_path, request_steps=True,
+                          max_steps=2, step_timeout_s=1.0)
+    probe = Probe('cell_probe')
+    try:
+        probe.subscribe(protocol.STEP_REQUEST, messages.STRING, STATUS_QOS)
+        joints = probe.publisher(topics.JOINT_STATES, messages.JOINT_STATE, qos.STATE)
+        instruction = probe.publisher(topics.INSTRUCTION, messages.STRING, qos.LATCHED)
+        wait_for(lambda: probe.node.count_subscribers(topics.INSTRUCTION), 30, 'executor',
+                 (executor,))
+        instruction(messages.string('push the red button'))
+        time.sleep(0.5)
+        assert probe.messages(protocol.STEP_REQUEST) == []        # no joint states yet
+        home = np.array(load_motion_config().robot.home)
+        joints(messages.joint_state(topics.ARM_JOINTS, home, np.zeros(7), probe.now_ns()))
+        requests = wait_for(lambda: len(probe.messages(protocol.STEP_REQUEST)) >= 2 and
+                            probe.messages(protocol.STEP_REQUEST), 5, 'two step requests',
+                            (executor,))
+        # Nobody answers: each step times out after 1 s; max_steps 2 ends the episode.
+        assert [(r.episode, r.step) for r in map(StepRequest.from_msg, requests)] == [
+            (0, 0), (0, 1)]
+        time.sleep(1.3)
+        assert len(probe.messages(protocol.STEP_REQUEST)) == 2
+        instruction(messages.string('push the blue button'))        # a new episode
+        last = wait_for(lambda: len(probe.messages(protocol.STEP_REQUEST)) == 3 and
+                        probe.messages(protocol.STEP_REQUEST)[-1], 5, 'episode 1', (executor,))
+        assert (StepRequest.from_msg(last).episode, StepRequest.from_msg(last).step) == (1, 0)
+    finally:
+        probe.close()
+        code = executor.stop()
+    assert code == 0, executor.output()
