@@ -79,6 +79,9 @@ class SuiteNode(Node):
             # dynamic_typing: `-p rate:=2` arrives as an int for a float field, and [] has no
             # inferable type; build_config coerces and checks against the dataclass instead.
             value = self.declare_parameter(name, default, descriptor).value
+            if value is None:
+                # A params file's `[]` reaches rclpy untyped (PARAMETER_NOT_SET).
+                value = default
             values[name] = list(value) if isinstance(value, (list, tuple)) else value
         return build_config(config_cls, values)
 
