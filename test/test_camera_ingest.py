@@ -194,3 +194,16 @@ def test_a_replay_that_jumps_back_in_time_still_syncs(frame):
     ingest.on_color(_at(frame[COLOUR], earlier), stamp)
     ingest.on_depth(_at(frame[DEPTH], earlier), stamp)
     assert messages.stamp_ns(ingest.step()) == earlier
+
+
+def test_frames_lost_upstream_are_inferred_from_stamp_gaps():
+    ingest = CameraIngest(load_node_config(CameraIngestConfig, 'camera_ingest',
+                                           {'max_age_s': 0.0, 'max_future_s': 1e9}))
+    period = 33_333_333
+    kept = [0, 1, 2, 3, 7, 8, 9, 12]                  # frames 4-6, 10 and 11 never arrived
+    for index in kept:
+        msg = messages.image(np.zeros((4, 4, 3), np.uint8), 'rgb8', 10**9 + index * period,
+                             'front_color_optical_frame')
+        ingest.on_color(msg, 0)
+    assert ingest.health.counts['frames_in'] == len(kept)
+    assert ingest.health.counts['frames_missed_upstream'] == 5

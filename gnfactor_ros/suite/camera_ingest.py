@@ -12,6 +12,12 @@ Every message is validated as it arrives and refused with a Rejected cause (coun
 node on /diagnostics): bad_encoding, size_mismatch, empty_depth, nan_depth, zero_camera_info,
 bad_camera_info, future_stamp, stale_frame; a pair is refused for missing_camera_info,
 size_mismatch (colour vs depth vs camera_info) and no_calibration.
+
+Frames lost before they reach the node (a best-effort DDS link under load, a driver hiccup)
+cannot be seen as messages, so they are inferred from the colour stamps: a gap of more than
+1.5 typical frame periods counts the frames that should have been in it as
+'frames_missed_upstream'. With 'frames_in', 'frames_dropped' and 'clouds' this accounts for
+every frame the camera took.
 """
 
 from __future__ import annotations
@@ -148,6 +154,8 @@ class CameraIngest:
         self._colour: list[_Frame] = []
         self._depth: list[_Frame] = []
         self._info: tuple[int, CameraIntrinsics] | None = None
+        self._last_colour_ns: int | None = None
+        self._period_ns: float | None = None       # running typical colour frame period
 
     # -- inputs: validate and store, nothing heavy ------------------------------------------
     def on_calibration(self, msg: object) -> None:
@@ -163,9 +171,23 @@ class CameraIngest:
         self.calibration_source = '/calibration'
 
     def on_color(self, msg: object, now_ns: int) -> None:
+        self.health.count('frames_in')
+        self._count_missed(messages.stamp_ns(msg))
         self._check_stamp(msg, now_ns, 'colour image')
         self._store(self._colour, _Frame(messages.stamp_ns(msg), colour_pixels(msg),
                                          msg.header.frame_id), count_drop=True)
+
+    def _count_missed(self, stamp_ns: int) -> None:
+        """Infer frames lost upstream from a gap in the colour stamps (module docstring)."""
+        last, self._last_colour_ns = self._last_colour_ns, stamp_ns
+        if last is None or stamp_ns <= last:
+            return                               # first frame, or a replay jumping back
+        gap = stamp_ns - last
+        period = self._period_ns
+        if period is not None and gap > 1.5 * period:
+            self.health.count('frames_missed_upstream', int(round(gap / period)) - 1)
+            return                               # a gap does not teach the period
+        self._period_ns = gap if period is None else min(gap, 0.9 * period + 0.1 * gap)
 
     def on_depth(self, msg: object, now_ns: int) -> None:
         self._check_stamp(msg, now_ns, 'depth image')
