@@ -63,8 +63,8 @@ def test_replay_scorer_requests_each_demo_step_and_scores_answers():
 
 def test_summary_says_plainly_when_the_model_is_untrained():
     book = RunBook('replay')
-    book.on_diagnostics({'gnfactor_ros: policy': {'untrained': 'true',
-                                                   'latency.predict.median_ms': '71.5'}})
+    book.on_diagnostics({'gnfactor_ros: policy': {
+        'untrained': 'true', 'latency.predict.median_ms': '71.5'}})
     book.on_keyframe(KeyframeCommand(0, 0, np.zeros(3), np.array([0, 0, 0, 1.0]), True, False,
                                      1_000_000), 51_000_000)
     summary = book.summary(None)

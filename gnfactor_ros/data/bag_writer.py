@@ -51,6 +51,12 @@ class BagWriter:
             raise ValueError(f'{msg.__msgtype__} on {topic}: declared {self._types[topic]}')
         self._writer.write(self._connections[topic], int(stamp_ns), messages.serialize(msg))
 
+    def write_raw(self, topic: str, raw: bytes, log_time_ns: int) -> None:
+        """Write CDR bytes as received (bag_record): no deserialization, no type check."""
+        if topic not in self._connections:
+            raise KeyError(f'topic {topic!r} was not declared: call add_topic first')
+        self._writer.write(self._connections[topic], int(log_time_ns), raw)
+
     def set_custom_data(self, key: str, value: str) -> None:
         self._writer.set_custom_data(key, value)
 

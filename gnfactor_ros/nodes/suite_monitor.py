@@ -65,7 +65,7 @@ class SuiteMonitor(SuiteNode):
                               self._on_keyframe)
         self.raw_subscription(protocol.DIAGNOSTICS, DIAGNOSTIC_ARRAY, qos.STATE,
                               lambda m: self.book.on_diagnostics(diagnostic_values(m)))
-        self.raw_subscription(protocol.MOTION_STATUS, messages.STRING, qos.LATCHED,
+        self.raw_subscription(protocol.MOTION_STATUS, messages.STRING, qos.STATUS,
                               self._on_motion_status)
         self.raw_subscription(topics.EPISODE, messages.STRING, qos.LATCHED,
                               lambda m: self.book.on_sim_episode(m.data))
