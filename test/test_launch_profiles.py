@@ -73,3 +73,20 @@ def test_summary_says_plainly_when_the_model_is_untrained():
     assert summary['stages_ms'] == {'policy.predict': 71.5}
     text = format_summary(summary)
     assert 'The model is untrained' in text and '| policy.predict | 71.5 |' in text
+
+
+def test_msgs_doc_nodes_md_is_current():
+    from gnfactor_ros.suite.node_docs import render
+    assert (share_dir('msgs_doc') / 'nodes.md').read_text() == render(), (
+        'msgs_doc/nodes.md is out of date: python -m gnfactor_ros.suite.node_docs > '
+        'msgs_doc/nodes.md')
+
+
+def test_every_node_declares_exactly_its_yaml_parameters():
+    import dataclasses
+    from gnfactor_ros.suite.node_docs import config_class, NODE_CONFIGS
+    for node in NODE_CONFIGS:
+        fields = {f.name for f in dataclasses.fields(config_class(node))}
+        assert fields == set(node_defaults(node)), node
+        assert all(f.metadata.get('description') for f in dataclasses.fields(
+            config_class(node))), f'{node}: a parameter without a description'

@@ -9,7 +9,6 @@ and `live` mode it only listens. The summary (YAML) is rewritten every second an
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
@@ -22,25 +21,8 @@ from gnfactor_ros.ros.node import run_node, StartupError, SuiteNode
 from gnfactor_ros.suite import protocol
 from gnfactor_ros.suite.bag_play import bag_sequence, resolve_bag
 from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, diagnostic_values
-from gnfactor_ros.suite.monitor import demo_episode, ReplayScorer, RunBook
-from gnfactor_ros.suite.params import param
-
-MODES = ('replay', 'sim', 'live')
-
-
-@dataclass(frozen=True)
-class SuiteMonitorConfig:
-    mode: str = param('replay: score the bags bag_play plays; sim / live: only summarize')
-    bag: str = param('replay: the bag or folder of bags bag_play plays (same value)')
-    model_config: str = param('model config whose scene bounds and rotation bins score poses')
-    summary_path: str = param('where the YAML summary is written (rewritten every second)')
-    finish_grace_s: float = param('replay: seconds to wait after bag_play is done, then exit')
-
-    def __post_init__(self) -> None:
-        if self.mode not in MODES:
-            raise ValueError(f'suite_monitor mode={self.mode!r}: expected one of {MODES}')
-        if not self.finish_grace_s >= 0:
-            raise ValueError(f'finish_grace_s={self.finish_grace_s}: expected >= 0')
+from gnfactor_ros.suite.monitor import (demo_episode, ReplayScorer, RunBook,
+                                        SuiteMonitorConfig)
 
 
 class SuiteMonitor(SuiteNode):

@@ -27,7 +27,26 @@ from gnfactor_ros.core.keyframes import discover_keyframes
 from gnfactor_ros.core.rotation import quaternion_angular_distance
 from gnfactor_ros.data import messages, topics
 from gnfactor_ros.data.bag_reader import load_episode, read_messages
+from gnfactor_ros.suite.params import param
 from gnfactor_ros.suite.protocol import KeyframeCommand, StepRequest
+
+
+MODES = ('replay', 'sim', 'live')
+
+
+@dataclass(frozen=True)
+class SuiteMonitorConfig:
+    mode: str = param('replay: score the bags bag_play plays; sim / live: only summarize')
+    bag: str = param('replay: the bag or folder of bags bag_play plays (same value)')
+    model_config: str = param('model config whose scene bounds and rotation bins score poses')
+    summary_path: str = param('where the YAML summary is written (rewritten every second)')
+    finish_grace_s: float = param('replay: seconds to wait after bag_play is done, then exit')
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f'suite_monitor mode={self.mode!r}: expected one of {MODES}')
+        if not self.finish_grace_s >= 0:
+            raise ValueError(f'finish_grace_s={self.finish_grace_s}: expected >= 0')
 
 
 @dataclass(frozen=True)
