@@ -20,9 +20,11 @@ from gnfactor_ros.suite import protocol
 from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, diagnostic_values
 from ros_probe import private_domain_id, Probe, start_node, use_domain, wait_for
 
+# The instruction comes once from the test: the bag loops, and every new /instruction message
+# starts a new episode for the executor's step runner.
 CAMERA_TOPICS = [topics.color_topic('front'), topics.color_info_topic('front'),
                  topics.depth_topic('front'), topics.depth_info_topic('front'),
-                 topics.INSTRUCTION, topics.CALIBRATION]
+                 topics.CALIBRATION]
 
 
 def _statuses(probe):
@@ -46,6 +48,8 @@ def test_bag_drives_the_suite_to_arm_motions_and_survives_a_policy_restart(tmp_p
         probe.subscribe(protocol.KEYFRAME, messages.JOINT_STATE, qos.STATE)
         probe.subscribe(protocol.MOTION_STATUS, messages.STRING, qos.STATUS)
         probe.subscribe(topics.TCP_POSE, messages.POSE_STAMPED, qos.STATE)
+        probe.publisher(topics.INSTRUCTION, messages.STRING, qos.LATCHED)(
+            messages.string('push the red button'))
         nodes['xarm7_sim'] = start_node('xarm7_sim', domain, tmp_path)
         nodes['executor'] = start_node('linear_motion_executor', domain, tmp_path,
                                        request_steps=True, max_steps=4)
