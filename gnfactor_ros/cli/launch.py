@@ -10,7 +10,7 @@ import yaml
 
 from gnfactor_ros.launch.launcher import Launcher
 from gnfactor_ros.launch.profiles import load_profile, PROFILES
-from gnfactor_ros.launch.summary import format_summary
+from gnfactor_ros.launch.summary import format_summary, plot_summary
 
 HELP = ('start the node suite as separate processes: replay (a shipped bag drives it open loop), '
         'sim (closed loop on the simulated cell) or real (cameras and arm from outside)')
@@ -51,6 +51,8 @@ def run(args: argparse.Namespace) -> int:
     launcher.start()
     result = launcher.supervise(timeout_s=args.timeout)
     if summary_path.is_file():
-        print(format_summary(yaml.safe_load(summary_path.read_text())), flush=True)
-        print(f'[launch] summary: {summary_path}', flush=True)
+        summary = yaml.safe_load(summary_path.read_text())
+        print(format_summary(summary), flush=True)
+        plot = plot_summary(summary, summary_path.with_suffix('.png'))
+        print(f'[launch] summary: {summary_path}' + (f', {plot}' if plot else ''), flush=True)
     return result.exit_code

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 
 def _table(header: list[str], rows: list[list[object]]) -> list[str]:
     lines = ['| ' + ' | '.join(header) + ' |', '|' + '---|' * len(header)]
@@ -52,3 +54,39 @@ def format_summary(summary: dict) -> str:
         out.append('frames dropped (latest-only by design): '
                    + ', '.join(f'{k} {v}' for k, v in summary['dropped'].items()))
     return '\n'.join(out)
+
+
+def plot_summary(summary: dict, path: Path) -> Path | None:
+    """summary.png: per-task replay errors or sim success, and the per-stage latencies."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    stages = summary.get('stages_ms', {})
+    replay = summary.get('replay')
+    per_task = summary.get('per_task_success')
+    if not stages and not replay and not per_task:
+        return None
+    figure, (left, right) = plt.subplots(1, 2, figsize=(12, 4.5))
+    if replay:
+        rows = [r for r in replay['per_task'] if r.get('answered')]
+        left.bar([r['task'] for r in rows], [r['translation_cm_median'] for r in rows],
+                 color='tab:blue')
+        left.set_ylabel('translation error, cm (median)')
+        left.set_title('replay: predicted vs demo keyframes')
+    elif per_task:
+        left.bar(list(per_task), [100 * v for v in per_task.values()], color='tab:green')
+        left.set_ylabel('success %')
+        left.set_ylim(0, 100)
+        left.set_title(f'sim: {summary["episodes"]} episodes')
+    left.tick_params(axis='x', rotation=30)
+    right.barh(list(stages), list(stages.values()), color='tab:orange')
+    right.set_xscale('log')
+    right.set_xlabel('median latency, ms (log)')
+    right.set_title('per stage (/diagnostics)')
+    untrained = str(summary.get('model', '')).startswith('UNTRAINED')
+    figure.suptitle(f'gnfactor launch {summary.get("profile")}'
+                    + (': UNTRAINED model (random weights)' if untrained else ''))
+    figure.tight_layout()
+    figure.savefig(path, dpi=100)
+    plt.close(figure)
+    return path

@@ -1,0 +1,73 @@
+"""`gnfactor launch` as a user runs it: the console script, real node processes, real DDS."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import yaml
+
+from ros_probe import private_domain_id
+
+GNFACTOR = str(Path(sys.executable).parent / 'gnfactor')
+
+
+def _launch(tmp_path, *args):
+    env = dict(os.environ, ROS_LOG_DIR=str(tmp_path / 'log'), PYTHONUNBUFFERED='1')
+    return subprocess.Popen([GNFACTOR, 'launch', *args, '--out', str(tmp_path / 'run'),
+                             '--domain-id', str(private_domain_id())], env=env, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            start_new_session=True)
+
+
+def _pids_alive(pids):
+    return [pid for pid in pids if os.path.exists(f'/proc/{pid}') and
+            'zombie' not in open(f'/proc/{pid}/status').read().lower()]
+
+
+def test_replay_of_one_bag_ends_by_itself_with_a_summary(tmp_path):
+    launch = _launch(tmp_path, 'replay', '--bag', 'push_button_v00_s0000', '--set',
+                     'bag_play.start_delay_s=4.0', '--set', 'suite_monitor.finish_grace_s=2')
+    output = launch.communicate(timeout=240)[0]
+    assert launch.returncode == 0, output[-4000:]
+    assert 'suite_monitor finished (exit code 0)' in output
+    assert 'The model is untrained' in output
+    summary = yaml.safe_load((tmp_path / 'run' / 'summary.yaml').read_text())
+    assert summary['replay']['steps_expected'] == 4
+    assert summary['replay']['steps_answered'] == 4, output[-4000:]
+    assert summary['end_to_end_ms']['median'] > 0
+    assert {'camera_ingest.deproject', 'voxelizer.voxelize', 'policy.predict'} <= set(
+        summary['stages_ms'])
+    assert (tmp_path / 'run' / 'summary.png').stat().st_size > 10_000
+    for node in ('camera_ingest', 'voxelizer', 'policy', 'bag_play', 'suite_monitor'):
+        assert f'[{node}]' in output                       # prefixed output of every node
+
+
+def test_a_node_that_dies_is_reported_and_stops_the_run(tmp_path):
+    launch = _launch(tmp_path, 'real', '--checkpoint', str(tmp_path / 'missing.pt'))
+    output = launch.communicate(timeout=120)[0]
+    assert launch.returncode == 1, output[-3000:]
+    assert 'policy died (exit code 1): stopping all nodes' in output
+    assert 'missing.pt' in output
+
+
+def test_ctrl_c_stops_every_node_cleanly(tmp_path):
+    launch = _launch(tmp_path, 'real')
+    lines, pids = [], []
+    deadline = time.monotonic() + 60
+    while len(pids) < 5 and time.monotonic() < deadline:
+        line = launch.stdout.readline()
+        lines.append(line)
+        if '[launch] started' in line:
+            pids.append(int(line.rsplit('pid ', 1)[1].rstrip(')\n')))
+    assert len(pids) == 5, ''.join(lines)
+    time.sleep(8.0)                                      # let the nodes come up
+    assert len(_pids_alive(pids)) == 5, ''.join(lines)
+    os.killpg(launch.pid, signal.SIGINT)                 # Ctrl-C in the terminal
+    output = ''.join(lines) + launch.communicate(timeout=60)[0]
+    assert launch.returncode == 130, output[-3000:]
+    assert 'interrupted (Ctrl-C): stopping all nodes' in output
+    assert _pids_alive(pids) == [], output[-3000:]
+    assert 'Traceback' not in output.split('interrupted (Ctrl-C)')[0], output[-3000:]
