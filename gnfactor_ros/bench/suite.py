@@ -159,9 +159,10 @@ def bench_suite_latency(settings: BenchSettings) -> list[Row]:
     """The node suite through DDS vs in process (gnfactor_ros/ros/suite_bench.py)."""
     from gnfactor_ros.ros.suite_bench import bench_node_suite
     rows = []
-    for name in settings.configs:
+    for index, name in enumerate(settings.configs):
         frames = settings.repeats * 4 if name == 'cpu' else settings.slow_repeats + 1
-        rows += bench_node_suite((name,), frames=frames, quick=settings.quick)
+        rows += bench_node_suite((name,), frames=frames, quick=settings.quick,
+                                 include_executor=index == len(settings.configs) - 1)
     return rows
 
 

@@ -11,6 +11,7 @@ Subscribes /gnfactor/keyframe, /xarm/joint_states, /xarm/gripper_states, the eme
 from __future__ import annotations
 
 import sys
+import time
 
 from gnfactor_ros.core.scene import ConfigError
 from gnfactor_ros.data import messages, topics
@@ -61,7 +62,10 @@ class LinearMotionExecutorNode(SuiteNode):
 
     def _on_keyframe(self, msg: object) -> None:
         self.health.count('keyframes')
+        start = time.perf_counter()
         out = self.logic.on_keyframe(msg, self._now())
+        if out.status is not None and out.status.state in ('executing', 'refused'):
+            self.health.latency('plan', time.perf_counter() - start)   # checks + IK + Ruckig
         if out.trajectory is not None:
             stamp = messages.stamp_ns(msg)
             if stamp > 0:

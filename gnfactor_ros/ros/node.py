@@ -28,6 +28,7 @@ from rclpy.qos import QoSProfile
 
 from gnfactor_ros.data import messages
 from gnfactor_ros.ros import qos as qos_profiles
+from gnfactor_ros.runtime import keep_freed_memory
 from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, Health
 from gnfactor_ros.suite.params import build_config, description, field_types, node_defaults
 from gnfactor_ros.suite.protocol import DIAGNOSTICS
@@ -145,6 +146,7 @@ class SuiteNode(Node):
 def run_node(factory: Callable[[], SuiteNode], args: list[str] | None = None) -> int:
     """main() of every node: init, spin until Ctrl-C / SIGTERM / request_exit, shut down in
     the order rclpy needs (executor, node, context), return the exit code."""
+    keep_freed_memory()          # runtime.py: freed tensors stay in the process (hot paths)
     rclpy.init(args=args)
     signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
     node = None

@@ -22,17 +22,21 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from gnfactor_ros.bench.timing import Row, timing_of
 from gnfactor_ros.data import messages, topics
 from gnfactor_ros.data.bag_reader import read_messages
 from gnfactor_ros.data.clouds import POINT_CLOUD2
 from gnfactor_ros.launch.process import node_command, NodeProcess, ros_environment
+from gnfactor_ros.motion import LinearMotionPlanner, load_motion_config
 from gnfactor_ros.paths import share_dir
 from gnfactor_ros.ros import qos
 from gnfactor_ros.ros.probe import Probe
 from gnfactor_ros.suite import protocol
 from gnfactor_ros.suite.camera_ingest import CameraIngest, CameraIngestConfig
 from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY
+from gnfactor_ros.suite.monitor import demo_episode
 from gnfactor_ros.suite.params import load_node_config
 from gnfactor_ros.suite.policy_runner import PolicyConfig, PolicyRunner
 from gnfactor_ros.suite.voxelizer_node import VoxelizerConfig, VoxelizerStage
@@ -203,8 +207,69 @@ def _wait(condition, timeout_s: float, what: str, nodes: list[NodeProcess]) -> o
     raise RuntimeError(f'timed out after {timeout_s} s waiting for {what}')
 
 
+def _poses() -> list[tuple[np.ndarray, np.ndarray]]:
+    """Two reachable TCP poses (the first demo keyframes of the shipped push_button bag)."""
+    demo = demo_episode(share_dir('bags') / DEFAULT_BAG)
+    return [(s.position, s.quaternion_xyzw) for s in (demo.steps[0], demo.steps[2])]
+
+
+def executor_in_process(moves: int) -> list[float]:
+    """Seconds of LinearMotionPlanner.plan between the two poses, from the arm at each."""
+    planner = LinearMotionPlanner(load_motion_config())
+    q = np.array(load_motion_config().robot.home)
+    times = []
+    for index in range(moves + 1):
+        position, quaternion = _poses()[index % 2]
+        start = time.perf_counter()
+        result = planner.plan(q, position, quaternion, True)
+        if index:
+            times.append(time.perf_counter() - start)
+        if not result.ok:
+            raise RuntimeError(f'benchmark pose {index % 2} refused: {result.message}')
+        q = np.array(result.plan.points[-1].positions)
+    return times
+
+
+def executor_through_dds(moves: int, *, domain_id: int, log_dir: Path) -> list[float]:
+    """Seconds from a keyframe's publication to the executor's 'executing' status."""
+    env = ros_environment(domain_id, log_dir)
+    nodes = [NodeProcess('xarm7_sim', node_command('xarm7_sim'), env),
+             NodeProcess('linear_motion_executor', node_command('linear_motion_executor'),
+                         env)]
+    os.environ['ROS_DOMAIN_ID'], os.environ['ROS_LOG_DIR'] = str(domain_id), str(log_dir)
+    probe = Probe('suite_bench_executor')
+    try:
+        statuses = probe.subscribe(protocol.MOTION_STATUS, messages.STRING, qos.STATUS)
+        diagnostics = probe.subscribe(protocol.DIAGNOSTICS, DIAGNOSTIC_ARRAY, qos.STATE)
+        keyframe = probe.publisher(protocol.KEYFRAME, messages.JOINT_STATE, qos.STATE)
+        _wait(lambda: {s.name for _, m in list(diagnostics) for s in m.status} >=
+              {f'gnfactor_ros: {n.label}' for n in nodes}, 60.0, 'the arm and executor', nodes)
+        time.sleep(1.0)
+        times = []
+        for index in range(moves + 1):
+            position, quaternion = _poses()[index % 2]
+            sent = time.monotonic()
+            keyframe(protocol.KeyframeCommand(0, index, position, quaternion, True, False,
+                                              probe.now_ns()).to_msg())
+
+            def status(state: str, index: int = index) -> float | None:
+                return next((t for t, m in list(statuses)
+                             if (s := protocol.MotionStatus.from_msg(m)).step == index
+                             and s.state == state), None)
+            executing = _wait(lambda: status('executing') or status('refused'), 30.0,
+                              f'the status of move {index}', nodes)
+            _wait(lambda: status('done'), 30.0, f'move {index} done', nodes)
+            if index:
+                times.append(executing - sent)
+        return times
+    finally:
+        probe.close()
+        for node in nodes:
+            node.stop()
+
+
 def bench_node_suite(configs: tuple[str, ...], *, frames: int, quick: bool,
-                     domain_id: int = 211) -> list[Row]:
+                     domain_id: int = 211, include_executor: bool = True) -> list[Row]:
     """Rows per config and stage: through DDS (value) vs in process (reference)."""
     inputs = load_inputs(share_dir('bags') / DEFAULT_BAG, 2 if quick else frames + 1)
     rows = []
@@ -222,4 +287,14 @@ def bench_node_suite(configs: tuple[str, ...], *, frames: int, quick: bool,
                                 note=f'p95 {dds.p95_s * 1e3:.1f} ms vs {ref.p95_s * 1e3:.1f} '
                                      f'ms; ratio = overhead of the node hop',
                                 ratio_override=dds.median_s / ref.median_s))
+        if include_executor:
+            moves = 2 if quick else frames
+            dds = timing_of(executor_through_dds(moves, domain_id=domain_id + len(configs),
+                                                 log_dir=Path(scratch) / 'ros'))
+            ref = timing_of(executor_in_process(moves))
+            rows.append(Row('suite', 'executor planning, DDS (keyframe -> executing)', dds,
+                            'LinearMotionPlanner.plan', ref,
+                            note=f'p95 {dds.p95_s * 1e3:.1f} ms vs {ref.p95_s * 1e3:.1f} ms; '
+                                 '6 cm moves between two demo keyframes',
+                            ratio_override=dds.median_s / ref.median_s))
     return rows
