@@ -10,3 +10,4 @@ policy:
     language_model: ''          # '' = the backend's default (MiniLM for cpu, CLIP for paper)
     seed: 0
     process_period_s: 0.01
+    accept_unknown_instructions: false   # a checkpoint lists its training instructions

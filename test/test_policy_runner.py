@@ -188,3 +188,19 @@ def test_every_frame_predicts_the_latest_grid_and_counts_drops(runner_factory):
     runner.on_grid(_grid_msg(50))
     out = runner.step(50)
     assert (out.keyframe.step, out.keyframe.episode) == (0, first.keyframe.episode + 1)
+
+
+def test_an_instruction_the_checkpoint_was_not_trained_on_is_rejected(tmp_path, language):
+    torch.manual_seed(3)
+    path = save_checkpoint(tmp_path / 'cpu.pt', GNFactorPolicy(CPU), step=7,
+                           extra={'instructions': ['push the red button']})
+    runner = PolicyRunner(_config(checkpoint=str(path)), language=language)
+    runner.on_instruction(messages.string('push the red button'))
+    with pytest.raises(Rejected, match="'open the top drawer' is not one the checkpoint") as e:
+        runner.on_instruction(messages.string('open the top drawer'))
+    assert e.value.cause == 'unknown_instruction'
+    assert runner.instruction == 'push the red button'             # the old one is kept
+    lenient = PolicyRunner(_config(checkpoint=str(path), accept_unknown_instructions=True),
+                           language=language)
+    lenient.on_instruction(messages.string('open the top drawer'))
+    assert lenient.instruction == 'open the top drawer'

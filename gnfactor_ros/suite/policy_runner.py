@@ -9,7 +9,9 @@ built; only the language encoder the model was configured for (MiniLM for cpu, C
 Triggers: 'step_request' answers each StepRequest once with the first grid stamped after
 `observe_after_ns` (a new episode id resets the policy; a repeated (episode, step) is ignored);
 'every_frame' predicts on the latest grid (superseded grids count as 'frames_dropped'), step =
-grids since the instruction. Refusals (Rejected): empty_instruction, no_instruction,
+grids since the instruction. Refusals (Rejected): empty_instruction, unknown_instruction (not
+among the checkpoint's training instructions, extra['instructions'], unless
+accept_unknown_instructions), no_instruction,
 no_gripper_state, bad_gripper_state, grid_mismatch (a grid made for other bounds).
 """
 
@@ -27,7 +29,7 @@ import torch
 from gnfactor_ros.data import messages, topics
 from gnfactor_ros.data.clouds import cloud_to_grid
 from gnfactor_ros.model.batch import PolicyObservation
-from gnfactor_ros.model.checkpoint import CheckpointError, load_checkpoint
+from gnfactor_ros.model.checkpoint import CheckpointError, load_checkpoint, read_checkpoint
 from gnfactor_ros.model.config import GNFactorConfig, load_config
 from gnfactor_ros.model.policy import GNFactorPolicy, PredictedKeyframe
 from gnfactor_ros.suite.health import Health
@@ -54,6 +56,8 @@ class PolicyConfig:
     language_model: str = param("language encoder model folder or hub id ('' = default)")
     seed: int = param('torch seed of the untrained weights')
     process_period_s: float = param('how often pending grids / requests are looked at')
+    accept_unknown_instructions: bool = param('act on instructions the checkpoint was not '
+                                              'trained on (else rejected: unknown_instruction)')
 
     def __post_init__(self) -> None:
         if self.trigger not in TRIGGERS:
@@ -83,6 +87,14 @@ def _scene_difference(a: GNFactorConfig, b: GNFactorConfig) -> list[str]:
     return [f'{f.name} {getattr(a.scene, f.name)} vs {getattr(b.scene, f.name)}'
             for f in dataclasses.fields(a.scene)
             if getattr(a.scene, f.name) != getattr(b.scene, f.name)]
+
+
+def known_instructions(config: PolicyConfig) -> tuple[str, ...]:
+    """The instructions the checkpoint was trained on (its extra['instructions']); () = any."""
+    if not config.checkpoint:
+        return ()
+    return tuple(str(t) for t in read_checkpoint(config.checkpoint)['extra'].get(
+        'instructions', ()))
 
 
 def build_policy(config: PolicyConfig, device: torch.device) -> tuple[GNFactorPolicy, bool]:
@@ -138,6 +150,7 @@ class PolicyRunner:
         except (ValueError, FileNotFoundError) as error:       # config, device, MissingModel
             raise PolicyStartupError(str(error)) from None
         self.health.info['untrained'] = 'true' if self.untrained else 'false'
+        self.known = known_instructions(config)
         self.instruction = ''
         self._tokens: tuple[torch.Tensor, torch.Tensor] | None = None
         self._gripper: tuple[bool, tuple[float, float]] | None = None
@@ -173,6 +186,11 @@ class PolicyRunner:
                            f'{self.instruction!r})')
         if text == self.instruction:
             return                                   # a latched repeat
+        if self.known and text not in self.known and not self.config.accept_unknown_instructions:
+            raise Rejected('unknown_instruction', f'instruction {text!r} is not one the '
+                           f'checkpoint was trained on ({len(self.known)} known, e.g. '
+                           f'{self.known[0]!r}); set accept_unknown_instructions to try it '
+                           f'(keeping {self.instruction!r})')
         embedding = self.language.encode(text)       # cached per instruction by the encoder
         self.instruction, self._tokens = text, (embedding.tokens, embedding.mask)
         self._episode += 1
