@@ -35,7 +35,7 @@ from gnfactor_ros.ros import qos
 from gnfactor_ros.ros.probe import Probe
 from gnfactor_ros.suite import protocol
 from gnfactor_ros.suite.camera_ingest import CameraIngest, CameraIngestConfig
-from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY
+from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, diagnostic_values
 from gnfactor_ros.suite.monitor import demo_episode
 from gnfactor_ros.suite.params import load_node_config
 from gnfactor_ros.suite.policy_runner import PolicyConfig, PolicyRunner
@@ -177,6 +177,11 @@ def through_dds(inputs: BagInputs, config: str, language_model: str, *, domain_i
                                                keyframe - sent)):
                 times[stage].append(seconds)
             time.sleep(0.05)
+        # The policy's forward as the node itself timed it (separates compute from transport).
+        time.sleep(1.5)
+        policy = next(values for _, m in reversed(list(diagnostics))
+                      if (values := diagnostic_values(m).get('gnfactor_ros: policy')))
+        times['forward in the policy node'] = [float(policy['latency.predict.median_ms']) / 1e3]
         return times
     finally:
         probe.close()
@@ -203,7 +208,7 @@ def _wait(condition, timeout_s: float, what: str, nodes: list[NodeProcess]) -> o
         if dead:
             raise RuntimeError(f'{dead[0].label} exited while waiting for {what}:\n'
                                f'{dead[0].output()[-2000:]}')
-        time.sleep(0.002)
+        time.sleep(0.02)           # arrival times come from the callbacks, not from here
     raise RuntimeError(f'timed out after {timeout_s} s waiting for {what}')
 
 
@@ -281,6 +286,11 @@ def bench_node_suite(configs: tuple[str, ...], *, frames: int, quick: bool,
             measured = through_dds(inputs, config, language, domain_id=domain_id + offset,
                                    log_dir=Path(scratch) / 'ros',
                                    timeout_s=120.0 if config == 'paper' else 30.0)
+            inside = measured['forward in the policy node'][0]
+            rows.append(Row('suite', f'{config} policy forward inside the node', timing_of(
+                [inside]), 'in-process policy stage', timing_of(reference['policy']),
+                note='median from the node\'s /diagnostics (latency.predict)',
+                ratio_override=inside / timing_of(reference['policy']).median_s))
             for stage in STAGES:
                 dds, ref = timing_of(measured[stage]), timing_of(reference[stage])
                 rows.append(Row('suite', f'{config} {stage}, DDS', dds, 'in-process call', ref,
