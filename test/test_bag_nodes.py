@@ -96,7 +96,10 @@ def test_play_at_rate_2_is_recorded_byte_equal_in_time_and_latched(tmp_path):
     half = len(bag_t) // 2
     speed = np.median((bag_t[half:2 * half] - bag_t[:half])
                       / (rec_t[half:2 * half] - rec_t[:half]))
-    error = (rec_t - rec_t[0]) - (bag_t - bag_t[0]) / 2.0
+    # Each frame's offset from the bag's schedule at speed 2, around the typical offset (the
+    # first frame alone may be late: it is not the reference).
+    offset = rec_t - bag_t / 2.0
+    error = offset - np.median(offset)
     assert abs(speed - 2.0) < 0.04, speed
     assert np.median(np.abs(error)) < 0.02, np.round(error * 1e3, 1)
     # The bag_record bag is a normal bag: the reader of the dataset reads it.

@@ -90,3 +90,17 @@ def test_every_node_declares_exactly_its_yaml_parameters():
         assert fields == set(node_defaults(node)), node
         assert all(f.metadata.get('description') for f in dataclasses.fields(
             config_class(node))), f'{node}: a parameter without a description'
+
+
+def test_the_launch_ros_file_builds_every_profile_from_the_same_yaml():
+    """launch/gnfactor.launch.py cannot run here (no launch_ros wheel): check what it uses."""
+    import ast
+    path = share_dir('launch') / 'gnfactor.launch.py'
+    tree = ast.parse(path.read_text())
+    functions = {node.name for node in ast.walk(tree) if isinstance(node, ast.FunctionDef)}
+    assert 'generate_launch_description' in functions
+    imported = {alias.name for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)
+                for alias in node.names}
+    assert {'load_profile', 'Node', 'OnProcessExit', 'Shutdown'} <= imported
+    source = path.read_text()
+    assert "executable=node" in source and "share / 'config' / f'{node}.yaml'" in source

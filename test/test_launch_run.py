@@ -28,8 +28,11 @@ def _pids_alive(pids):
 
 
 def test_replay_of_one_bag_ends_by_itself_with_a_summary(tmp_path):
+    # Half speed: on a loaded 2-core machine the untrained policy's answer can take a second,
+    # and the demo's last step starts 0.5 s before the bag ends (msgs_doc/protocol.md).
     launch = _launch(tmp_path, 'replay', '--bag', 'push_button_v00_s0000', '--set',
-                     'bag_play.start_delay_s=4.0', '--set', 'suite_monitor.finish_grace_s=2')
+                     'bag_play.start_delay_s=4.0', '--set', 'suite_monitor.finish_grace_s=2',
+                     '--set', 'bag_play.rate=0.5')
     output = launch.communicate(timeout=240)[0]
     assert launch.returncode == 0, output[-4000:]
     assert 'suite_monitor finished (exit code 0)' in output
@@ -71,3 +74,15 @@ def test_ctrl_c_stops_every_node_cleanly(tmp_path):
     assert 'interrupted (Ctrl-C): stopping all nodes' in output
     assert _pids_alive(pids) == [], output[-3000:]
     assert 'Traceback' not in output.split('interrupted (Ctrl-C)')[0], output[-3000:]
+
+
+def test_sim_profile_closes_the_loop_and_scores_an_episode(tmp_path):
+    launch = _launch(tmp_path, 'sim', '--set', 'xarm7_sim.tasks=[push_button]',
+                     '--set', 'xarm7_sim.max_steps=2', '--set', 'policy.seed=2')
+    output = launch.communicate(timeout=240)[0]
+    assert launch.returncode == 0, output[-4000:]
+    assert 'xarm7_sim finished (exit code 0)' in output
+    summary = yaml.safe_load((tmp_path / 'run' / 'summary.yaml').read_text())
+    assert summary['episodes'] == 1 and 'push_button' in summary['per_task_success']
+    assert summary['keyframes'] >= 2
+    assert sum(summary['motion'].get(s, 0) for s in ('done', 'refused', 'stopped')) == 2
