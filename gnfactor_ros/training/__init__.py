@@ -1,0 +1,1 @@
+"""Training and evaluation from demo bags: dataset cache, augmentation, trainer, evaluation."""
