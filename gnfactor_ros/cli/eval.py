@@ -1,0 +1,81 @@
+"""`gnfactor eval`: closed-loop success on the simulated cell, offline keyframe metrics on bags.
+
+    gnfactor eval --checkpoint RUN/checkpoint.pt --out out/eval
+    gnfactor eval --expert --tasks push_button --episodes 5 --seeds 0     # reference ceiling
+    gnfactor eval --do-nothing                                          # reference floor
+
+Writes results.md (the table), results.yaml / results.json (every episode) and success.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from pathlib import Path
+
+import torch
+
+from gnfactor_ros.sim.tasks import TASKS, VARIANTS
+
+HELP = ('evaluate a checkpoint closed loop on the simulated cell (per-task success over seeds) '
+        'and offline on held-out bags')
+LOG = logging.getLogger(__name__)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    which = parser.add_mutually_exclusive_group(required=True)
+    which.add_argument('--checkpoint', type=Path, help='checkpoint written by gnfactor train')
+    which.add_argument('--expert', action='store_true',
+                       help='reference: the scripted expert (offline: the bags\' own keyframes)')
+    which.add_argument('--do-nothing', action='store_true',
+                       help='reference: a policy that never moves')
+    parser.add_argument('--tasks', nargs='+', default=list(TASKS), choices=sorted(TASKS),
+                        help='tasks to evaluate (default: all)')
+    parser.add_argument('--episodes', type=int, default=25,
+                        help='episodes per task and seed (the paper: 25)')
+    parser.add_argument('--seeds', type=int, nargs='+', default=[0, 1, 2],
+                        help='evaluation seeds (mean and std are over these)')
+    parser.add_argument('--variants', nargs='+', default=['train'], choices=VARIANTS,
+                        help='scene variants, reported separately (generalization)')
+    parser.add_argument('--max-steps', type=int, default=25, help='keyframe steps per episode')
+    parser.add_argument('--bags', type=Path,
+                        help='held-out demo bag or folder of bags for offline keyframe metrics')
+    parser.add_argument('--device', default='cuda' if torch.cuda.is_available() else 'cpu')
+    parser.add_argument('--out', type=Path, default=Path('out/eval'), help='output folder')
+    parser.add_argument('--no-progress', action='store_true', help='no progress bars')
+
+
+def run(args: argparse.Namespace) -> int:
+    from gnfactor_ros.training.eval_report import write_report
+    from gnfactor_ros.training.evaluate import (BagExpertPredictor, CheckpointPolicy,
+                                                DoNothingPolicy, evaluate, ScriptedExpertPolicy)
+    progress = not args.no_progress
+    if args.expert:
+        factory, predictor, title = ScriptedExpertPolicy, BagExpertPredictor(), 'scripted expert'
+    elif args.do_nothing:
+        factory, predictor, title = DoNothingPolicy, None, 'do-nothing policy'
+    else:
+        predictor = CheckpointPolicy(args.checkpoint, args.device)
+
+        def factory(cell):
+            return predictor
+        title = predictor.described
+    print(f'evaluating {title}: {len(args.tasks)} tasks x {args.episodes} episodes x '
+          f'{len(args.seeds)} seeds x variants {args.variants}')
+    results = evaluate(factory, tasks=args.tasks, episodes_per_task=args.episodes,
+                       seeds=args.seeds, variants=args.variants, max_steps=args.max_steps,
+                       progress=progress)
+    offline = None
+    if args.bags is not None:
+        if predictor is None:
+            print('offline metrics: skipped (the do-nothing policy predicts no keyframes)')
+        else:
+            from gnfactor_ros.suite.bag_play import bag_sequence, resolve_bag
+            from gnfactor_ros.training.evaluate import offline_metrics
+            bags = bag_sequence(resolve_bag(str(args.bags)))
+            offline = offline_metrics(predictor, bags, progress=progress)
+    paths = write_report(results, args.out, title=f'Closed-loop evaluation: {title}',
+                         offline=offline, extra={'policy': title})
+    print(paths['md'].read_text())
+    print('wrote ' + ', '.join(str(p) for p in paths.values()))
+    return 0

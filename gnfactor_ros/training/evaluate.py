@@ -1,0 +1,307 @@
+"""Closed-loop evaluation on the simulated cell's step API, and keyframe metrics on held-out bags.
+
+A policy under evaluation implements EvalPolicy: reset(instruction) once per episode, then
+act(observation, step) once per keyframe step (None = do nothing this step). The loop resets the
+cell, asks for up to max_steps keyframes, executes each (a refused plan is a wasted step) and
+stops as soon as the task's success check holds.
+
+Episode seeds: 100_000 + 1_000 * seed + episode. The shipped demo bags use layout seeds 0..2
+and `gnfactor sim record` counts up from --first-seed (0), so evaluation layouts never repeat a
+training layout unless someone records more than 100_000 demos. Episode e of a task uses
+variation e mod the task's variation count, so 25 episodes cover every variation.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterable, Protocol, Sequence
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from gnfactor_ros.core.action_coding import ActionCoder, ContinuousAction
+from gnfactor_ros.core.camera import deproject_depth, depth_from_millimetres
+from gnfactor_ros.core.voxelizer import Voxelizer
+from gnfactor_ros.data.calibration import CameraCalibration
+from gnfactor_ros.model.batch import PolicyObservation
+from gnfactor_ros.model.policy import GNFactorPolicy
+from gnfactor_ros.sim.cell import Observation, SimCell
+from gnfactor_ros.sim.tasks import task_class
+from gnfactor_ros.training.eval_report import EpisodeRecord, EvalResults
+
+LOG = logging.getLogger(__name__)
+EVAL_SEED_BASE = 100_000
+IDLE_STEP_S = 1.0                     # what a do-nothing step lets pass (about one keyframe move)
+_LANGUAGE: dict[tuple[str, int], object] = {}      # (backend, max_tokens) -> encoder
+
+
+def episode_seed(seed: int, episode: int) -> int:
+    """The cell's layout seed of evaluation episode `episode` under evaluation seed `seed`."""
+    if not 0 <= episode < 1_000 or seed < 0:
+        raise ValueError(f'seed {seed}, episode {episode}: expected seed >= 0 and '
+                         '0 <= episode < 1000')
+    return EVAL_SEED_BASE + 1_000 * seed + episode
+
+
+class EvalPolicy(Protocol):
+    """What evaluate() drives: one instance for all episodes."""
+
+    def reset(self, instruction: str) -> None: ...
+
+    def act(self, observation: Observation, step: int) -> ContinuousAction | None: ...
+
+
+@dataclass(frozen=True)
+class KeyframeQuery:
+    """One keyframe step's input, from the cell or from a bag (front camera, metres)."""
+
+    rgb: np.ndarray                       # (H, W, 3) uint8
+    depth_m: np.ndarray                   # (H, W) float metres, 0 = invalid
+    camera: CameraCalibration
+    instruction: str
+    gripper_open: bool
+    finger_positions: tuple[float, float]
+    step: int
+    bag: str = ''                         # offline only: the bag and its step index
+
+
+class DoNothingPolicy:
+    """The reference floor: never moves."""
+
+    needs_images = False
+
+    def __init__(self, cell: SimCell | None = None) -> None:
+        del cell
+
+    def reset(self, instruction: str) -> None:
+        del instruction
+
+    def act(self, observation: Observation, step: int) -> ContinuousAction | None:
+        return None
+
+
+class ScriptedExpertPolicy:
+    """The task's scripted keyframes for the episode just reset, in order; None after the last."""
+
+    needs_images = False
+
+    def __init__(self, cell: SimCell) -> None:
+        self.cell = cell
+        self._keyframes: list[ContinuousAction] = []
+
+    def reset(self, instruction: str) -> None:
+        del instruction                   # the cell knows the episode's task and variation
+        self._keyframes = list(self.cell.expert_keyframes())
+
+    def act(self, observation: Observation, step: int) -> ContinuousAction | None:
+        return self._keyframes[step] if step < len(self._keyframes) else None
+
+
+def language_encoder(dim: int, max_tokens: int):
+    """The instruction encoder whose width matches perceiver.lang_dim (cached per process)."""
+    from gnfactor_ros.teachers import build_language_encoder, LanguageEncoderConfig
+    backends = {384: 'minilm', 512: 'clip'}
+    if dim not in backends:
+        raise ValueError(f'perceiver.lang_dim={dim}: no language encoder gives it (expected '
+                         f'one of {sorted(backends)})')
+    key = (backends[dim], max_tokens)
+    if key not in _LANGUAGE:
+        _LANGUAGE[key] = build_language_encoder(LanguageEncoderConfig(
+            backend=key[0], max_tokens=max_tokens))
+    return _LANGUAGE[key]
+
+
+class CheckpointPolicy:
+    """A GNFactor policy (checkpoint file or in-memory) acting on the front RGB-D camera."""
+
+    needs_images = True
+
+    def __init__(self, checkpoint: str | Path | GNFactorPolicy,
+                 device: str | torch.device = 'cpu', *, camera: str = 'front') -> None:
+        self.device = torch.device(device)
+        if isinstance(checkpoint, GNFactorPolicy):
+            self.policy, self.described = checkpoint.to(self.device).eval(), 'in-memory policy'
+        else:
+            from gnfactor_ros.model.checkpoint import load_checkpoint
+            self.policy, info = load_checkpoint(checkpoint, device=self.device)
+            self.described = f'checkpoint {checkpoint} (step {info.step})'
+        self.config = self.policy.config
+        self.camera = camera
+        self.voxelizer = Voxelizer(self.config.scene, device=self.device)
+        perceiver = self.config.perceiver
+        self.encoder = language_encoder(perceiver.lang_dim, perceiver.lang_tokens)
+        self._tokens: dict[str, tuple[torch.Tensor, torch.Tensor]] = {}
+        self._instruction = ''
+
+    def _language(self, instruction: str) -> tuple[torch.Tensor, torch.Tensor]:
+        if instruction not in self._tokens:
+            embedding = self.encoder.encode(instruction)
+            self._tokens[instruction] = (embedding.tokens, embedding.mask)    # (L, D), (L,)
+        return self._tokens[instruction]
+
+    def reset(self, instruction: str) -> None:
+        self._instruction = instruction
+        self.policy.reset()
+
+    def predict(self, query: KeyframeQuery) -> ContinuousAction:
+        """One keyframe: deproject, voxelize over the model's scene, select_action."""
+        cloud = deproject_depth(query.depth_m, query.camera.intrinsics,
+                                query.camera.camera_to_base, colors=query.rgb)
+        voxels = self.voxelizer.voxelize(cloud.points, cloud.colors)
+        tokens, mask = self._language(query.instruction)
+        prediction = self.policy.select_action(PolicyObservation(
+            grid=voxels.grid, lang_tokens=tokens, lang_mask=mask,
+            gripper_open=query.gripper_open, finger_positions=query.finger_positions,
+            step=query.step))
+        return ContinuousAction(prediction.position, prediction.quaternion_xyzw,
+                                prediction.gripper_open, prediction.ignore_collision)
+
+    def act(self, observation: Observation, step: int) -> ContinuousAction:
+        if self.camera not in observation.images:
+            raise ValueError(f'observation has no {self.camera!r} images (has '
+                             f'{sorted(observation.images)}): run the cell with render=front')
+        image = observation.images[self.camera]
+        return self.predict(KeyframeQuery(
+            image.rgb, image.depth, observation.calibration.cameras[self.camera],
+            observation.instruction, bool(observation.gripper_open),
+            tuple(float(f) for f in observation.finger_positions), step))
+
+
+def run_episode(cell: SimCell, policy: EvalPolicy, task: str, variation: int, seed: int,
+                variant: str, max_steps: int) -> tuple[bool, int, list[str]]:
+    """(success, steps used, refusal reasons) of one closed-loop episode."""
+    observation = cell.reset(task, variation, seed, variant)
+    policy.reset(observation.instruction)
+    refusals: list[str] = []
+    for step in range(max_steps):
+        action = policy.act(observation, step)
+        if action is None:
+            observation = cell.idle(IDLE_STEP_S)
+        else:
+            result = cell.execute(action)
+            observation = result.observation
+            if not result.executed:
+                refusals.append(result.refusal)
+        if cell.success():
+            return True, step + 1, refusals
+    return False, max_steps, refusals
+
+
+def evaluate(policy_factory: Callable[[SimCell], EvalPolicy], *, tasks: Sequence[str],
+             episodes_per_task: int = 25, seeds: Sequence[int] = (0, 1, 2),
+             variants: Sequence[str] = ('train',), max_steps: int = 25, progress: bool = True,
+             cell: SimCell | None = None) -> EvalResults:
+    """Every (seed, variant, task, episode) closed loop; the factory gets the cell once.
+
+    The cell renders the front camera unless the factory says `needs_images = False` (the
+    reference policies), which makes their evaluation physics-only.
+    """
+    if episodes_per_task < 1 or max_steps < 1 or not seeds or not tasks or not variants:
+        raise ValueError(f'episodes_per_task={episodes_per_task}, max_steps={max_steps}, '
+                         f'seeds={list(seeds)}, tasks={list(tasks)}, variants={list(variants)}:'
+                         ' expected >= 1 of each')
+    counts = {task: len(task_class(task).variations) for task in tasks}
+    own = cell is None
+    if own:
+        cell = SimCell(render='front' if getattr(policy_factory, 'needs_images', True)
+                       else 'none')
+    records = []
+    try:
+        policy = policy_factory(cell)
+        total = len(seeds) * len(variants) * len(tasks) * episodes_per_task
+        bar = tqdm(total=total, desc='eval episodes', disable=not progress)
+        for seed in seeds:
+            torch.manual_seed(seed)
+            for variant in variants:
+                for task in tasks:
+                    for episode in range(episodes_per_task):
+                        variation, layout = episode % counts[task], episode_seed(seed, episode)
+                        success, steps, refusals = run_episode(
+                            cell, policy, task, variation, layout, variant, max_steps)
+                        records.append(EpisodeRecord(task, variation, variant, seed, layout,
+                                                     success, steps, len(refusals),
+                                                     tuple(refusals)))
+                        bar.update()
+                        bar.set_postfix(success=f'{np.mean([r.success for r in records]):.2f}')
+        bar.close()
+    finally:
+        if own:
+            cell.close()
+    return EvalResults(tuple(records), max_steps=max_steps)
+
+
+class BagExpertPredictor:
+    """Offline reference: a demo bag's own expert keyframes (its /sim/episode record)."""
+
+    def __init__(self) -> None:
+        self._keyframes: dict[str, list[ContinuousAction]] = {}
+
+    def predict(self, query: KeyframeQuery) -> ContinuousAction:
+        if query.bag not in self._keyframes:
+            import yaml
+            from gnfactor_ros.data.bag_reader import load_episode
+            record = yaml.safe_load(load_episode(Path(query.bag)).custom.get('episode', '{}'))
+            self._keyframes[query.bag] = [ContinuousAction(
+                np.asarray(k['position']), np.asarray(k['quaternion_xyzw']),
+                bool(k['gripper_open']), bool(k['ignore_collision']))
+                for k in (record or {}).get('expert_keyframes', [])]
+        keyframes = self._keyframes[query.bag]
+        if query.step >= len(keyframes):
+            raise ValueError(f'bag {query.bag}: no expert keyframe {query.step} in /sim/episode '
+                             f'({len(keyframes)} recorded)')
+        return keyframes[query.step]
+
+
+def bag_queries(bag: Path, demo) -> Iterable[KeyframeQuery]:
+    """The policy inputs of a demo's steps: the front frame that starts each step."""
+    from gnfactor_ros.data.bag_reader import load_episode
+    episode = load_episode(bag, images=True)
+    if episode.calibration is None or episode.rgb is None:
+        raise ValueError(f'bag {bag}: no calibration or front RGB-D (needed for offline metrics)')
+    camera = episode.calibration.cameras['front']
+    for index, step in enumerate(demo.steps):
+        frame = min(int(np.searchsorted(episode.stamps_ns, step.observe_after_ns, side='right')),
+                    len(episode.stamps_ns) - 1)
+        yield KeyframeQuery(episode.rgb[frame], depth_from_millimetres(episode.depth_mm[frame]),
+                            camera, episode.instruction, bool(episode.gripper_open[frame]),
+                            tuple(float(f) for f in episode.finger_positions[frame]), index,
+                            str(bag))
+
+
+def offline_metrics(predictor, bags: Sequence[Path], *, coder: ActionCoder | None = None,
+                    progress: bool = True) -> dict:
+    """Keyframe-level scores of predictor.predict(KeyframeQuery) on demo bags.
+
+    The steps and the scoring are the replay monitor's (suite.monitor demo_episode and
+    ReplayScorer): translation error in cm, rotation as PerAct's 5-degree bins all equal,
+    gripper state. Returns ReplayScorer.summary() with a mean translation error added.
+    """
+    from gnfactor_ros.suite.monitor import demo_episode, ReplayScorer
+    from gnfactor_ros.suite.protocol import KeyframeCommand
+    if coder is None:
+        config = getattr(predictor, 'config', None)
+        if config is None:
+            from gnfactor_ros.model.config import load_config
+            config = load_config('cpu')
+        coder = ActionCoder(config.scene)           # 72 bins per axis: PerAct's 5 degrees
+    bags = [Path(b) for b in bags]
+    demos = [demo_episode(bag) for bag in bags]
+    scorer = ReplayScorer(demos, coder)
+    for index, (bag, demo) in enumerate(tqdm(list(zip(bags, demos)), desc='offline bags',
+                                             disable=not progress)):
+        scorer.on_bag_status({'state': 'playing', 'index': index})
+        if hasattr(predictor, 'reset'):
+            predictor.reset(demo.instruction)
+        for query in bag_queries(bag, demo):
+            action = predictor.predict(query)
+            scorer.on_keyframe(KeyframeCommand(
+                index, query.step, np.asarray(action.position, dtype=np.float64),
+                np.asarray(action.quaternion_xyzw, dtype=np.float64),
+                bool(action.gripper_open), bool(action.ignore_collision), 0))
+    summary = scorer.summary()
+    errors = [s.translation_cm for s in scorer.scores.values()]
+    summary['all']['translation_cm_mean'] = round(float(np.mean(errors)), 2) if errors else None
+    return summary

@@ -1,0 +1,181 @@
+"""gnfactor eval: closed loop on the simulated cell, reports, offline keyframe metrics on bags."""
+
+import argparse
+import json
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from gnfactor_ros.cli import eval as eval_cli
+from gnfactor_ros.core.action_coding import ContinuousAction
+from gnfactor_ros.core.rotation import quaternion_multiply
+from gnfactor_ros.model.checkpoint import save_checkpoint
+from gnfactor_ros.model.config import load_config
+from gnfactor_ros.model.policy import GNFactorPolicy
+from gnfactor_ros.paths import share_dir
+from gnfactor_ros.sim.cell import SimCell
+from gnfactor_ros.training.eval_report import EpisodeRecord, EvalResults, write_report
+from gnfactor_ros.training.evaluate import (BagExpertPredictor, CheckpointPolicy,
+                                            DoNothingPolicy, episode_seed, evaluate,
+                                            offline_metrics, ScriptedExpertPolicy)
+
+BAG = share_dir('bags') / 'push_button_v00_s0000'
+
+
+@pytest.fixture(scope='module')
+def cell():
+    cell = SimCell(render='front')
+    yield cell
+    cell.close()
+
+
+@pytest.fixture(scope='module')
+def untrained():
+    torch.manual_seed(0)
+    return CheckpointPolicy(GNFactorPolicy(load_config('cpu')), 'cpu')
+
+
+@pytest.fixture(scope='module')
+def expert_results(cell):
+    return evaluate(ScriptedExpertPolicy, tasks=['push_button', 'stack_blocks'],
+                    episodes_per_task=2, seeds=(0,), variants=('train', 'distractor'),
+                    max_steps=12, progress=False, cell=cell)
+
+
+def test_episode_seeds_never_reuse_training_layouts():
+    seeds = {episode_seed(s, e) for s in range(3) for e in range(25)}
+    assert len(seeds) == 75 and min(seeds) >= 1000
+    with pytest.raises(ValueError, match='episode'):
+        episode_seed(0, 1000)
+
+
+def test_scripted_expert_scores_its_known_success_rate(expert_results):
+    records = expert_results.records
+    assert len(records) == 2 * 2 * 2
+    assert all(r.success and r.refusals == 0 for r in records), records
+    assert {r.episode_seed for r in records} == {episode_seed(0, 0), episode_seed(0, 1)}
+    # Success is checked every step: push_button is done before its last (retreat) keyframe.
+    assert all(r.steps <= {'push_button': 4, 'stack_blocks': 8}[r.task] for r in records)
+    rows = {(r.variant, r.task): r for r in expert_results.summary()}
+    assert rows[('distractor', 'push_button')].mean == 1.0
+    assert rows[('train', 'all')].episodes == 4
+
+
+def test_do_nothing_scores_zero(cell):
+    results = evaluate(DoNothingPolicy, tasks=['push_button', 'open_drawer'],
+                       episodes_per_task=2, seeds=(0,), max_steps=3, progress=False, cell=cell)
+    assert [r.success for r in results.records] == [False] * 4
+    assert all(r.steps == 3 and r.refusals == 0 for r in results.records)
+    assert all(row.mean == 0.0 for row in results.summary())
+
+
+class _Unreachable:
+    """Always asks for a pose far outside the arm's reach: every step is refused."""
+
+    def reset(self, instruction):
+        self.instruction = instruction
+
+    def act(self, observation, step):
+        return ContinuousAction(np.array([3.0, 0.0, 0.5]), np.array([1.0, 0, 0, 0]), True,
+                                False)
+
+
+def test_refused_plans_are_wasted_steps(cell):
+    results = evaluate(lambda _: _Unreachable(), tasks=['push_button'], episodes_per_task=1,
+                       seeds=(0,), max_steps=3, progress=False, cell=cell)
+    record = results.records[0]
+    assert (record.success, record.steps, record.refusals) == (False, 3, 3)
+    assert all(reason for reason in record.refusal_reasons)
+
+
+def test_untrained_checkpoint_policy_runs_episodes_end_to_end(cell, untrained):
+    results = evaluate(lambda _: untrained, tasks=['push_button'], episodes_per_task=2,
+                       seeds=(0,), max_steps=2, progress=False, cell=cell)
+    assert len(results.records) == 2
+    for record in results.records:
+        assert 1 <= record.steps <= 2 and record.refusals <= record.steps
+        assert record.refusals == len(record.refusal_reasons)
+        assert record.success or record.steps == 2
+
+
+def test_checkpoint_file_acts_like_the_policy_it_saved(tmp_path, untrained):
+    path = save_checkpoint(tmp_path / 'ckpt.pt', untrained.policy, step=7)
+    loaded = CheckpointPolicy(path, 'cpu')
+    assert 'step 7' in loaded.described
+    a = offline_metrics(untrained, [BAG], progress=False)
+    b = offline_metrics(loaded, [BAG], progress=False)
+    assert a['all'] == b['all'] and a['all']['answered'] == 4
+
+
+def test_report_files(tmp_path, expert_results):
+    paths = write_report(expert_results, tmp_path / 'eval', title='expert')
+    text = paths['md'].read_text()
+    assert '| task | train | distractor |' in text
+    assert '| push_button | 100.0 ± 0.0 | 100.0 ± 0.0 |' in text
+    png = paths['png'].read_bytes()
+    assert png[:8] == b'\x89PNG\r\n\x1a\n' and len(png) > 10_000
+    data = yaml.safe_load(paths['yaml'].read_text())
+    assert len(data['episodes']) == 8 and len(data['summary']) == 2 * 3
+    assert json.loads(paths['json'].read_text())['summary'][0]['mean'] == 1.0
+
+
+class _Perturbed(BagExpertPredictor):
+    """The expert's keyframes 5 cm off along x, turned 20 degrees about z, gripper flipped."""
+
+    def predict(self, query):
+        k = super().predict(query)
+        turn = np.array([0.0, 0.0, np.sin(np.radians(10)), np.cos(np.radians(10))])
+        return ContinuousAction(k.position + [0.05, 0, 0],
+                                quaternion_multiply(turn, k.quaternion_xyzw),
+                                not k.gripper_open, k.ignore_collision)
+
+
+def test_offline_metrics_of_the_expert_are_exact_and_of_a_perturbed_answer_worse():
+    good = offline_metrics(BagExpertPredictor(), [BAG], progress=False)['all']
+    assert good['answered'] == good['expected'] == 4
+    assert good['translation_cm_mean'] < 0.5
+    assert good['rotation_accuracy'] == 1.0 and good['gripper_accuracy'] == 1.0
+    bad = offline_metrics(_Perturbed(), [BAG], progress=False)['all']
+    assert 4.5 < bad['translation_cm_median'] < 5.5
+    assert bad['rotation_accuracy'] == 0.0 and bad['gripper_accuracy'] == 0.0
+
+
+def _records(task, variant, rates):
+    """Two episodes per seed with the given success rate (0, 0.5 or 1) per seed."""
+    out = []
+    for seed, rate in enumerate(rates):
+        for e in range(2):
+            out.append(EpisodeRecord(task, 0, variant, seed, episode_seed(seed, e),
+                                     e < 2 * rate, 3, 0))
+    return out
+
+
+def test_mean_and_std_over_seeds_on_hand_made_results():
+    results = EvalResults(tuple(_records('a', 'train', [1.0, 0.5, 0.0])
+                                + _records('b', 'train', [1.0, 1.0, 1.0])
+                                + _records('a', 'larger', [0.0, 0.0, 0.5])))
+    rows = {(r.variant, r.task): r for r in results.summary()}
+    a = rows[('train', 'a')]
+    assert a.per_seed == {0: 1.0, 1: 0.5, 2: 0.0}
+    assert a.mean == pytest.approx(0.5) and a.std == pytest.approx(np.sqrt(1 / 6))
+    assert rows[('train', 'b')].std == 0.0
+    # 'all': the task mean within each seed (1, 0.75, 0.5), then mean and std over seeds.
+    assert rows[('train', 'all')].mean == pytest.approx(0.75)
+    assert rows[('train', 'all')].std == pytest.approx(np.std([1.0, 0.75, 0.5]))
+    assert rows[('larger', 'a')].mean == pytest.approx(1 / 6)
+    assert ('larger', 'b') not in rows
+
+
+def test_cli_expert_with_offline_metrics(tmp_path, capsys):
+    parser = argparse.ArgumentParser()
+    eval_cli.add_arguments(parser)
+    args = parser.parse_args(['--expert', '--tasks', 'push_button', '--episodes', '1',
+                              '--seeds', '0', '--bags', str(BAG), '--out', str(tmp_path),
+                              '--no-progress'])
+    assert eval_cli.run(args) == 0
+    text = (tmp_path / 'results.md').read_text()
+    assert '| push_button | 100.0 ± 0.0 |' in text and 'Offline keyframe metrics' in text
+    assert (tmp_path / 'success.png').stat().st_size > 10_000
+    assert 'scripted expert' in capsys.readouterr().out
