@@ -1,0 +1,163 @@
+"""The training dataset: cached RawSamples -> augmented, voxelized, coded batch items.
+
+build_dataset / DatasetCache / DatasetConfig live in training/cache.py (re-exported here).
+TrainingDataset(cache, model) gives one dict per sample with BatchKey keys and no batch
+dimension; collate() stacks them. An item is a pure function of (seed, index, epoch): set
+`dataset.epoch` (or call set_epoch) before each epoch, so a resumed run draws the same
+augmentation, target view and rays.
+
+With the neural field on, a sample without target views (see training/extract.py: views must
+be stamped exactly at the observation frame) cannot supervise the field, and the policy's
+forward needs rays for every batch element; such samples are then left out of the index
+(only_with_views=None follows model.use_neural_field; pass False to keep them for a policy
+without the field).
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Callable, Sequence
+
+import numpy as np
+import torch
+
+from gnfactor_ros.core.action_coding import ActionCoder
+from gnfactor_ros.core.voxelizer import Voxelizer
+from gnfactor_ros.model.batch import BatchKey, make_proprio
+from gnfactor_ros.model.config import GNFactorConfig
+from gnfactor_ros.model.rays import sample_ray_batch
+from gnfactor_ros.teachers import LanguageEncoder, LanguageEncoderConfig, build_language_encoder
+from gnfactor_ros.training.cache import DatasetCache, DatasetConfig, build_dataset
+from gnfactor_ros.training.sample import RawSample
+
+__all__ = ['DatasetCache', 'DatasetConfig', 'TrainingDataset', 'build_dataset', 'collate',
+           'language_backend_for']
+
+LOG = logging.getLogger(__name__)
+Augment = Callable[[RawSample, np.random.Generator], RawSample]
+# Token width -> the language encoder that produces it (REFERENCE 1 and 5).
+_LANGUAGE_BY_DIM = {384: 'minilm', 512: 'clip'}
+
+
+def language_backend_for(model: GNFactorConfig) -> str:
+    """The language encoder backend whose token width matches the model's perceiver."""
+    dim = model.perceiver.lang_dim
+    if dim not in _LANGUAGE_BY_DIM:
+        raise ValueError(f'perceiver.lang_dim={dim}: no language encoder; expected one of '
+                         f'{sorted(_LANGUAGE_BY_DIM)} or pass language=')
+    return _LANGUAGE_BY_DIM[dim]
+
+
+class TrainingDataset(torch.utils.data.Dataset):
+    """Batch items of a DatasetCache for one model config (module docstring)."""
+
+    def __init__(self, cache: DatasetCache, model: GNFactorConfig, *,
+                 augment: Augment | None = None, num_rays: int | None = None, seed: int = 0,
+                 device: str | torch.device = 'cpu', language: LanguageEncoder | None = None,
+                 only_with_views: bool | None = None) -> None:
+        self.cache = cache
+        self.model = model
+        self.augment = augment
+        self.num_rays = int(num_rays or model.render.rays_per_step)
+        self.seed = int(seed)
+        self.epoch = 0
+        self.device = torch.device(device)
+        if self.num_rays <= 0:
+            raise ValueError(f'num_rays={num_rays}: expected > 0')
+        self.voxelizer = Voxelizer(model.scene, device=self.device)
+        self.coder = ActionCoder(model.scene, rotation_bins=model.heads.rotation_bins)
+        if language is None:
+            language = build_language_encoder(LanguageEncoderConfig(
+                backend=language_backend_for(model), max_tokens=model.perceiver.lang_tokens,
+                device=str(self.device), cache_dir=str(cache.directory / 'language')))
+        self.language = language
+        self._tokens: dict[str, tuple[torch.Tensor, torch.Tensor]] = {}
+        self.rays = model.use_neural_field
+        keep = model.use_neural_field if only_with_views is None else only_with_views
+        with_views = [i for i in range(len(cache)) if cache.entry(i)['views']]
+        self.indices = with_views if keep else list(range(len(cache)))
+        if keep and len(with_views) < len(cache):
+            LOG.warning('dataset: %d of %d samples have target views; the neural field needs '
+                        'them, so the others are left out', len(with_views), len(cache))
+        if not self.indices:
+            raise ValueError(f'dataset cache {cache.directory}: no samples'
+                             + (' with target views' if keep else ''))
+
+    def set_epoch(self, epoch: int) -> None:
+        """Items of the next epoch draw from (seed, index, epoch)."""
+        self.epoch = int(epoch)
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def _lang(self, instruction: str) -> tuple[torch.Tensor, torch.Tensor]:
+        if instruction not in self._tokens:
+            embedding = self.language.encode(instruction)
+            self._tokens[instruction] = (embedding.tokens.float().to(self.device),   # (L, D)
+                                         embedding.mask.bool().to(self.device))      # (L,)
+        return self._tokens[instruction]
+
+    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
+        seeds = np.random.SeedSequence([self.seed, int(index), self.epoch]).generate_state(2)
+        rng = np.random.default_rng(int(seeds[0]))
+        generator = torch.Generator().manual_seed(int(seeds[1]))
+        views = len(self.cache.entry(self.indices[index])['views'])
+        # The target view is drawn before loading: only its feature map is read.
+        chosen = [int(rng.integers(views))] if self.rays and views else []
+        sample = self.cache.load(self.indices[index], views=chosen)
+        if self.augment is not None:
+            sample = self.augment(sample, rng)
+        grid = self.voxelizer.voxelize(sample.points, sample.colors).grid      # (10, N, N, N)
+        tokens, mask = self._lang(sample.instruction)
+        action = self.coder.encode(sample.keyframe_position, sample.keyframe_quaternion,
+                                   sample.keyframe_gripper_open,
+                                   sample.keyframe_ignore_collision)
+        item = {
+            BatchKey.GRID: grid,
+            # One episode length for training and evaluation: the model's, not the demo's.
+            BatchKey.PROPRIO: make_proprio(sample.gripper_open, sample.finger_positions,
+                                           sample.step, self.model.episode_keyframes
+                                           ).to(self.device),
+            BatchKey.LANG_TOKENS: tokens, BatchKey.LANG_MASK: mask,
+            BatchKey.TRANSLATION_INDEX: torch.as_tensor(action.translation_index,
+                                                        dtype=torch.int64, device=self.device),
+            BatchKey.ROTATION_INDEX: torch.as_tensor(action.rotation_index, dtype=torch.int64,
+                                                     device=self.device),
+            BatchKey.GRIPPER_OPEN: torch.tensor(action.gripper_open, device=self.device),
+            BatchKey.IGNORE_COLLISION: torch.tensor(action.ignore_collision,
+                                                    device=self.device),
+        }
+        if self.rays and sample.views is not None and len(sample.views.names):
+            item.update(self._ray_item(sample, generator))
+        return item
+
+    def _ray_item(self, sample: RawSample, generator: torch.Generator) -> dict[str, torch.Tensor]:
+        views, v = sample.views, 0
+        if views.features is None:
+            raise ValueError(f'sample {sample.bag} step {sample.step}: views without teacher '
+                             'features; the neural field needs them')
+        features = torch.from_numpy(views.features[v:v + 1].astype(np.float32))  # (1, h, w, F)
+        if features.shape[-1] != self.model.field.feature_dim:
+            raise ValueError(f'teacher features have {features.shape[-1]} channels; the model '
+                             f'field.feature_dim is {self.model.field.feature_dim}')
+        image = torch.from_numpy(views.images[v:v + 1]).float() / 255.0        # (1, H, W, 3)
+        batch = sample_ray_batch(
+            image.to(self.device), torch.from_numpy(views.intrinsics[v:v + 1]).to(self.device),
+            torch.from_numpy(views.camera_to_base[v:v + 1]).to(self.device), self.num_rays,
+            features=features.to(self.device), generator=generator)
+        return {BatchKey.RAY_ORIGINS: batch.rays.origins[0].float(),            # (R, 3)
+                BatchKey.RAY_DIRECTIONS: batch.rays.directions[0].float(),      # (R, 3)
+                BatchKey.RAY_RGB: batch.rgb[0].float(),                         # (R, 3)
+                BatchKey.RAY_FEATURE: batch.feature[0].float()}                 # (R, F)
+
+
+def collate(items: Sequence[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
+    """Stack items into a batch dict: every key gains a leading batch dimension."""
+    if not items:
+        raise ValueError('collate: expected at least one item')
+    keys = set(items[0])
+    for item in items[1:]:
+        if set(item) != keys:
+            raise ValueError(f'collate: items have different keys {sorted(keys)} and '
+                             f'{sorted(item)} (a sample without target views among ones with?)')
+    return {k: torch.stack([item[k] for item in items]) for k in items[0]}

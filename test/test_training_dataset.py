@@ -1,0 +1,207 @@
+"""Dataset cache: samples match the bag, reuse and rebuild, batch items for the policy."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from gnfactor_ros.core.action_coding import ActionCoder
+from gnfactor_ros.core.camera import deproject_depth, depth_from_millimetres
+from gnfactor_ros.core.keyframes import discover_keyframes
+from gnfactor_ros.core.rotation import quaternion_angular_distance
+from gnfactor_ros.core.scene import ConfigError
+from gnfactor_ros.data import messages, topics
+from gnfactor_ros.data.bag_reader import load_episode, read_messages
+from gnfactor_ros.model.batch import BatchKey
+from gnfactor_ros.model.config import load_config
+from gnfactor_ros.model.policy import GNFactorPolicy
+from gnfactor_ros.teachers import LanguageEncoderConfig, build_language_encoder
+from gnfactor_ros.training.dataset import (
+    DatasetConfig, TrainingDataset, build_dataset, collate)
+
+BAG = Path(__file__).resolve().parents[1] / 'bags' / 'push_button_v00_s0000'
+
+
+@pytest.fixture(scope='module')
+def cache(tmp_path_factory):
+    return build_dataset([BAG], tmp_path_factory.mktemp('cache'), DatasetConfig(),
+                         progress=False)
+
+
+@pytest.fixture(scope='module')
+def episode():
+    return load_episode(BAG, images=True)
+
+
+@pytest.fixture(scope='module')
+def language():
+    return build_language_encoder(LanguageEncoderConfig(backend='minilm', device='cpu'))
+
+
+@pytest.fixture(scope='module')
+def model():
+    return load_config('cpu')
+
+
+def _tcp_at(poses: list, stamp: int) -> tuple[np.ndarray, np.ndarray]:
+    before = [p for p in poses if p[0] <= stamp]
+    return before[-1][1], before[-1][2]
+
+
+def test_samples_match_the_bag(cache, episode, model):
+    keys = discover_keyframes(episode.joint_velocities, episode.gripper_open)
+    starts = [0, *keys[:-1]]
+    expert = yaml.safe_load(next(read_messages(BAG, {topics.EPISODE})).msg.data)
+    assert len(cache) == len(keys) == len(expert['expert_keyframes'])
+    assert cache.instructions == ['push the red button']
+    coder = ActionCoder(model.scene, rotation_bins=model.heads.rotation_bins)
+    half_voxel = np.asarray(model.scene.resolution) / 2
+    poses = [(messages.stamp_ns(m.msg), *messages.pose_arrays(m.msg))
+             for m in read_messages(BAG, {topics.TCP_POSE})]
+    for i, (start, key) in enumerate(zip(starts, keys)):
+        sample = cache.load(i)
+        assert (sample.frame, sample.step, sample.episode_keyframes) == (start, i, len(keys))
+        assert sample.instruction == episode.instruction
+        position, quaternion = _tcp_at(poses, int(episode.stamps_ns[key]))
+        action = coder.encode(sample.keyframe_position, sample.keyframe_quaternion,
+                              sample.keyframe_gripper_open, sample.keyframe_ignore_collision)
+        assert action.in_bounds
+        decoded = coder.decode(action)
+        assert np.all(np.abs(decoded.position - position) <= half_voxel + 1e-9)
+        assert np.degrees(quaternion_angular_distance(decoded.quaternion_xyzw, quaternion)) < 5
+        assert sample.keyframe_gripper_open == bool(episode.gripper_open[key])
+        assert sample.gripper_open == bool(episode.gripper_open[start])
+        assert sample.keyframe_ignore_collision == \
+            expert['expert_keyframes'][i]['ignore_collision']
+
+
+def test_front_cloud_and_target_views(cache, episode):
+    front = episode.calibration.cameras['front']
+    with_views = 0
+    for i in range(len(cache)):
+        sample, entry = cache.load(i), cache.entry(i)
+        depth = depth_from_millimetres(episode.depth_mm[sample.frame])
+        cloud = deproject_depth(depth, front.intrinsics, front.camera_to_base,
+                                colors=episode.rgb[sample.frame])
+        np.testing.assert_allclose(sample.points, cloud.points, atol=1e-6)
+        np.testing.assert_array_equal(sample.colors, cloud.colors)
+        stamp = int(episode.stamps_ns[sample.frame])
+        assert entry['stamp_ns'] == stamp
+        if sample.views is None:
+            continue
+        with_views += 1
+        assert entry['view_stamps'] == [stamp] * len(sample.views.names)
+        for v, name in enumerate(sample.views.names):
+            camera = episode.calibration.cameras[name]
+            np.testing.assert_allclose(sample.views.camera_to_base[v], camera.camera_to_base)
+            np.testing.assert_allclose(sample.views.intrinsics[v], camera.intrinsics.matrix)
+        assert sample.views.images.shape == (len(sample.views.names), 128, 128, 3)
+        assert sample.views.features.dtype == np.float16
+        assert sample.views.features.shape[::3] == (len(sample.views.names), 384)
+    # Frame 0 is a rest frame: left, right and the 19 orbit views.
+    first = cache.load(0).views
+    assert first is not None and len(first.names) == 21 and 'orbit_18' in first.names
+    assert with_views >= 1
+    one = cache.load(0, views=[3])
+    assert one.views.names == (first.names[3],)
+    np.testing.assert_array_equal(one.views.features[0], first.features[3])
+
+
+def test_manifest_and_reuse(cache, caplog):
+    manifest = json.loads((cache.directory / 'manifest.json').read_text())
+    assert manifest['format'] == 1 and manifest['manifest_hash'] == cache.manifest_hash
+    assert [b['name'] for b in manifest['bags']] == [BAG.name]
+    assert manifest['bags'][0]['size'] > 1e6 and len(manifest['bags'][0]['hash']) == 64
+    assert manifest['settings']['teacher'] == 'sim_semantic'
+    assert [s['id'] for s in manifest['samples']] == cache.samples
+    mtimes = {p: p.stat().st_mtime_ns for p in (cache.directory / 'samples').iterdir()}
+    with caplog.at_level(logging.INFO):
+        again = build_dataset(BAG.parent / BAG.name, cache.directory, DatasetConfig(),
+                              progress=False)
+    assert not again.built and cache.built
+    assert 'reusing' in caplog.text
+    assert again.manifest_hash == cache.manifest_hash
+    assert {p: p.stat().st_mtime_ns for p in (cache.directory / 'samples').iterdir()} == mtimes
+
+
+def test_rebuilds_on_changed_setting_or_bag(cache, tmp_path):
+    directory = tmp_path / 'cache'
+    shutil.copytree(cache.directory, directory)
+    bag = tmp_path / BAG.name
+    shutil.copytree(BAG, bag)
+    copied = build_dataset([bag], directory, DatasetConfig(), progress=False)
+    assert not copied.built and copied.manifest_hash == cache.manifest_hash
+    fewer = build_dataset([bag], directory, DatasetConfig(views_per_sample=3), progress=False)
+    assert fewer.built and fewer.manifest_hash != cache.manifest_hash
+    assert len(fewer.load(0).views.names) == 3
+    mcap = next(bag.glob('*.mcap'))
+    os.utime(mcap, ns=(mcap.stat().st_atime_ns, mcap.stat().st_mtime_ns + 10**9))
+    touched = build_dataset([bag], directory, DatasetConfig(views_per_sample=3),
+                            progress=False)
+    assert touched.built and touched.manifest_hash != fewer.manifest_hash
+
+
+@pytest.mark.parametrize('field, value', [('views_per_sample', -1), ('feature_pool', 0),
+                                          ('teacher', 'no_such_teacher'),
+                                          ('model_config', 'no_such_config')])
+def test_config_rejects_bad_values(field, value):
+    with pytest.raises(ConfigError, match=str(value)):
+        DatasetConfig(**{field: value})
+
+
+def test_items_collate_into_a_policy_batch(cache, model, language):
+    dataset = TrainingDataset(cache, model, augment=None, num_rays=16, seed=3,
+                              language=language)
+    assert 1 <= len(dataset) <= len(cache)
+    n = model.scene.voxel_size
+    item = dataset[0]
+    shapes = {BatchKey.GRID: (10, n, n, n), BatchKey.PROPRIO: (4,),
+              BatchKey.LANG_TOKENS: (77, 384), BatchKey.LANG_MASK: (77,),
+              BatchKey.TRANSLATION_INDEX: (3,), BatchKey.ROTATION_INDEX: (3,),
+              BatchKey.GRIPPER_OPEN: (), BatchKey.IGNORE_COLLISION: (),
+              BatchKey.RAY_ORIGINS: (16, 3), BatchKey.RAY_DIRECTIONS: (16, 3),
+              BatchKey.RAY_RGB: (16, 3), BatchKey.RAY_FEATURE: (16, 384)}
+    assert {k: tuple(v.shape) for k, v in item.items()} == shapes
+    assert item[BatchKey.GRID][9].sum() > 100                  # occupied voxels
+    # Deterministic in (seed, index, epoch); another epoch draws other rays.
+    again = dataset[0]
+    assert all(torch.equal(item[k], again[k]) for k in item)
+    dataset.set_epoch(1)
+    assert not torch.equal(dataset[0][BatchKey.RAY_RGB], item[BatchKey.RAY_RGB]) or \
+        not torch.equal(dataset[0][BatchKey.RAY_ORIGINS], item[BatchKey.RAY_ORIGINS])
+    batch = collate([dataset[i % len(dataset)] for i in range(2)])
+    assert batch[BatchKey.GRID].shape == (2, 10, n, n, n)
+    torch.manual_seed(0)
+    loss, logs = GNFactorPolicy(model)(batch)
+    assert torch.isfinite(loss) and np.isfinite(logs['loss_recon'])
+
+
+def test_baseline_items_and_augment(cache, model, language):
+    baseline = dataclasses.replace(model, use_neural_field=False)
+
+    def shift(sample, rng):
+        return dataclasses.replace(sample, points=sample.points + np.float32([0.1, 0, 0]),
+                                   keyframe_position=sample.keyframe_position + [0.1, 0, 0])
+
+    plain = TrainingDataset(cache, baseline, augment=None, num_rays=16, seed=0,
+                            language=language)
+    moved = TrainingDataset(cache, baseline, augment=shift, num_rays=16, seed=0,
+                            language=language)
+    assert len(plain) == len(cache)                            # no views needed without field
+    a, b = plain[0], moved[0]
+    assert not any(k.startswith('ray_') for k in a)
+    step = round(0.1 / model.scene.resolution[0])
+    assert (b[BatchKey.TRANSLATION_INDEX] - a[BatchKey.TRANSLATION_INDEX]).tolist() == \
+        [step, 0, 0]
+    batch = collate([plain[i] for i in range(2)])
+    loss, _ = GNFactorPolicy(baseline)(batch)
+    assert torch.isfinite(loss)
