@@ -78,9 +78,9 @@ def test_play_at_rate_2_is_recorded_byte_equal_in_time_and_latched(tmp_path):
                 process.stop()
     assert probe.messages(topics.INSTRUCTION)[0].data == INSTRUCTION
     done = parse_status(probe.messages(BAG_PLAY_STATUS)[-1])
-    assert states(probe) == ['playing', 'done'] and done['messages'] == 1759
-
     played, recorded = raw_by_topic(BAG), raw_by_topic(output)
+    assert states(probe) == ['playing', 'done']
+    assert done['messages'] == sum(len(items) for items in played.values())
     status = recorded.pop(BAG_PLAY_STATUS)
     assert [parse_status(messages.deserialize(raw, messages.STRING))['state']
             for _, raw in status] == ['playing', 'done']

@@ -85,7 +85,9 @@ def test_bag_is_rosbag2_mcap_with_metadata_and_under_10_mb(full_bag):
               for t in meta['topics_with_message_count']}
     assert counts[topics.color_topic('front')] == result.frames
     assert counts[topics.JOINT_STATES] == 10 * (result.frames - 1) + 1      # 100 Hz vs 10 Hz
-    assert counts[topics.color_topic('orbit_07')] == len(result.keyframes) + 1   # rest frames
+    # Extra views at every rest frame (the first, each step's end) and where the arm arrives.
+    assert len(result.keyframes) + 1 <= counts[topics.color_topic('orbit_07')] \
+        <= 2 * len(result.keyframes) + 1
 
 
 def test_written_messages_read_back_identically(tmp_path, cell):
@@ -195,3 +197,16 @@ def test_every_shipped_bag_is_a_successful_demo_with_discoverable_keyframes():
         assert episode.instruction == summary['instruction'], path.name
         found = discover_keyframes(episode.joint_velocities, episode.gripper_open)
         assert len(found) == len(summary['expert_keyframes']), path.name
+
+
+def test_every_demo_step_of_the_shipped_bags_has_extra_views_at_its_observation_frame():
+    """The field is supervised at the training samples' frames: each must have the views."""
+    from gnfactor_ros.paths import share_dir
+    from gnfactor_ros.suite.monitor import demo_episode
+    missing = []
+    for bag in sorted(p for p in share_dir('bags').iterdir() if p.is_dir()):
+        extra = {messages.stamp_ns(m.msg) for m in read_messages(
+            bag, {topics.color_topic('orbit_00'), topics.segmentation_topic('left')})}
+        missing += [(bag.name, k) for k, step in enumerate(demo_episode(bag).steps)
+                    if step.observe_after_ns + 1 not in extra]
+    assert missing == []

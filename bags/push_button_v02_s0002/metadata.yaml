@@ -24,11 +24,11 @@ rosbag2_bagfile_information:
   files:
   - duration:
       nanoseconds: 3800000000
-    message_count: 1759
+    message_count: 1939
     path: push_button_v02_s0002.mcap
     starting_time:
       nanoseconds_since_epoch: 1700000000000000000
-  message_count: 1759
+  message_count: 1939
   relative_file_paths:
   - push_button_v02_s0002.mcap
   ros_distro: rosbags
@@ -289,7 +289,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /front/segmentation/image_raw
       offered_qos_profiles:
@@ -358,7 +358,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /left/segmentation/image_raw
       offered_qos_profiles:
@@ -427,7 +427,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /right/segmentation/image_raw
       offered_qos_profiles:
@@ -450,7 +450,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_00/color/image_raw
       offered_qos_profiles:
@@ -473,7 +473,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_00/color/camera_info
       offered_qos_profiles:
@@ -496,7 +496,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_00/segmentation/image_raw
       offered_qos_profiles:
@@ -519,7 +519,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_01/color/image_raw
       offered_qos_profiles:
@@ -542,7 +542,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_01/color/camera_info
       offered_qos_profiles:
@@ -565,7 +565,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_01/segmentation/image_raw
       offered_qos_profiles:
@@ -588,7 +588,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_02/color/image_raw
       offered_qos_profiles:
@@ -611,7 +611,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_02/color/camera_info
       offered_qos_profiles:
@@ -634,7 +634,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_02/segmentation/image_raw
       offered_qos_profiles:
@@ -657,7 +657,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_03/color/image_raw
       offered_qos_profiles:
@@ -680,7 +680,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_03/color/camera_info
       offered_qos_profiles:
@@ -703,7 +703,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_03/segmentation/image_raw
       offered_qos_profiles:
@@ -726,7 +726,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_04/color/image_raw
       offered_qos_profiles:
@@ -749,7 +749,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_04/color/camera_info
       offered_qos_profiles:
@@ -772,7 +772,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_04/segmentation/image_raw
       offered_qos_profiles:
@@ -795,7 +795,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_05/color/image_raw
       offered_qos_profiles:
@@ -818,7 +818,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_05/color/camera_info
       offered_qos_profiles:
@@ -841,7 +841,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_05/segmentation/image_raw
       offered_qos_profiles:
@@ -864,7 +864,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_06/color/image_raw
       offered_qos_profiles:
@@ -887,7 +887,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_06/color/camera_info
       offered_qos_profiles:
@@ -910,7 +910,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_06/segmentation/image_raw
       offered_qos_profiles:
@@ -933,7 +933,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_07/color/image_raw
       offered_qos_profiles:
@@ -956,7 +956,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_07/color/camera_info
       offered_qos_profiles:
@@ -979,7 +979,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_07/segmentation/image_raw
       offered_qos_profiles:
@@ -1002,7 +1002,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_08/color/image_raw
       offered_qos_profiles:
@@ -1025,7 +1025,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_08/color/camera_info
       offered_qos_profiles:
@@ -1048,7 +1048,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_08/segmentation/image_raw
       offered_qos_profiles:
@@ -1071,7 +1071,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_09/color/image_raw
       offered_qos_profiles:
@@ -1094,7 +1094,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_09/color/camera_info
       offered_qos_profiles:
@@ -1117,7 +1117,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_09/segmentation/image_raw
       offered_qos_profiles:
@@ -1140,7 +1140,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_10/color/image_raw
       offered_qos_profiles:
@@ -1163,7 +1163,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_10/color/camera_info
       offered_qos_profiles:
@@ -1186,7 +1186,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_10/segmentation/image_raw
       offered_qos_profiles:
@@ -1209,7 +1209,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_11/color/image_raw
       offered_qos_profiles:
@@ -1232,7 +1232,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_11/color/camera_info
       offered_qos_profiles:
@@ -1255,7 +1255,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_11/segmentation/image_raw
       offered_qos_profiles:
@@ -1278,7 +1278,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_12/color/image_raw
       offered_qos_profiles:
@@ -1301,7 +1301,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_12/color/camera_info
       offered_qos_profiles:
@@ -1324,7 +1324,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_12/segmentation/image_raw
       offered_qos_profiles:
@@ -1347,7 +1347,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_13/color/image_raw
       offered_qos_profiles:
@@ -1370,7 +1370,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_13/color/camera_info
       offered_qos_profiles:
@@ -1393,7 +1393,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_13/segmentation/image_raw
       offered_qos_profiles:
@@ -1416,7 +1416,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_14/color/image_raw
       offered_qos_profiles:
@@ -1439,7 +1439,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_14/color/camera_info
       offered_qos_profiles:
@@ -1462,7 +1462,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_14/segmentation/image_raw
       offered_qos_profiles:
@@ -1485,7 +1485,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_15/color/image_raw
       offered_qos_profiles:
@@ -1508,7 +1508,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_15/color/camera_info
       offered_qos_profiles:
@@ -1531,7 +1531,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_15/segmentation/image_raw
       offered_qos_profiles:
@@ -1554,7 +1554,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_16/color/image_raw
       offered_qos_profiles:
@@ -1577,7 +1577,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_16/color/camera_info
       offered_qos_profiles:
@@ -1600,7 +1600,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_16/segmentation/image_raw
       offered_qos_profiles:
@@ -1623,7 +1623,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_17/color/image_raw
       offered_qos_profiles:
@@ -1646,7 +1646,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_17/color/camera_info
       offered_qos_profiles:
@@ -1669,7 +1669,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_17/segmentation/image_raw
       offered_qos_profiles:
@@ -1692,7 +1692,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_18/color/image_raw
       offered_qos_profiles:
@@ -1715,7 +1715,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_18/color/camera_info
       offered_qos_profiles:
@@ -1738,7 +1738,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 5
+  - message_count: 8
     topic_metadata:
       name: /orbit_18/segmentation/image_raw
       offered_qos_profiles:

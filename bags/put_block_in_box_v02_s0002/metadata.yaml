@@ -31,11 +31,11 @@ rosbag2_bagfile_information:
   files:
   - duration:
       nanoseconds: 7000000000
-    message_count: 3155
+    message_count: 3455
     path: put_block_in_box_v02_s0002.mcap
     starting_time:
       nanoseconds_since_epoch: 1700000000000000000
-  message_count: 3155
+  message_count: 3455
   relative_file_paths:
   - put_block_in_box_v02_s0002.mcap
   ros_distro: rosbags
@@ -296,7 +296,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /front/segmentation/image_raw
       offered_qos_profiles:
@@ -365,7 +365,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /left/segmentation/image_raw
       offered_qos_profiles:
@@ -434,7 +434,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /right/segmentation/image_raw
       offered_qos_profiles:
@@ -457,7 +457,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_00/color/image_raw
       offered_qos_profiles:
@@ -480,7 +480,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_00/color/camera_info
       offered_qos_profiles:
@@ -503,7 +503,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_00/segmentation/image_raw
       offered_qos_profiles:
@@ -526,7 +526,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_01/color/image_raw
       offered_qos_profiles:
@@ -549,7 +549,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_01/color/camera_info
       offered_qos_profiles:
@@ -572,7 +572,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_01/segmentation/image_raw
       offered_qos_profiles:
@@ -595,7 +595,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_02/color/image_raw
       offered_qos_profiles:
@@ -618,7 +618,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_02/color/camera_info
       offered_qos_profiles:
@@ -641,7 +641,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_02/segmentation/image_raw
       offered_qos_profiles:
@@ -664,7 +664,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_03/color/image_raw
       offered_qos_profiles:
@@ -687,7 +687,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_03/color/camera_info
       offered_qos_profiles:
@@ -710,7 +710,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_03/segmentation/image_raw
       offered_qos_profiles:
@@ -733,7 +733,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_04/color/image_raw
       offered_qos_profiles:
@@ -756,7 +756,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_04/color/camera_info
       offered_qos_profiles:
@@ -779,7 +779,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_04/segmentation/image_raw
       offered_qos_profiles:
@@ -802,7 +802,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_05/color/image_raw
       offered_qos_profiles:
@@ -825,7 +825,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_05/color/camera_info
       offered_qos_profiles:
@@ -848,7 +848,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_05/segmentation/image_raw
       offered_qos_profiles:
@@ -871,7 +871,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_06/color/image_raw
       offered_qos_profiles:
@@ -894,7 +894,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_06/color/camera_info
       offered_qos_profiles:
@@ -917,7 +917,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_06/segmentation/image_raw
       offered_qos_profiles:
@@ -940,7 +940,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_07/color/image_raw
       offered_qos_profiles:
@@ -963,7 +963,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_07/color/camera_info
       offered_qos_profiles:
@@ -986,7 +986,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_07/segmentation/image_raw
       offered_qos_profiles:
@@ -1009,7 +1009,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_08/color/image_raw
       offered_qos_profiles:
@@ -1032,7 +1032,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_08/color/camera_info
       offered_qos_profiles:
@@ -1055,7 +1055,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_08/segmentation/image_raw
       offered_qos_profiles:
@@ -1078,7 +1078,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_09/color/image_raw
       offered_qos_profiles:
@@ -1101,7 +1101,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_09/color/camera_info
       offered_qos_profiles:
@@ -1124,7 +1124,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_09/segmentation/image_raw
       offered_qos_profiles:
@@ -1147,7 +1147,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_10/color/image_raw
       offered_qos_profiles:
@@ -1170,7 +1170,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_10/color/camera_info
       offered_qos_profiles:
@@ -1193,7 +1193,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_10/segmentation/image_raw
       offered_qos_profiles:
@@ -1216,7 +1216,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_11/color/image_raw
       offered_qos_profiles:
@@ -1239,7 +1239,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_11/color/camera_info
       offered_qos_profiles:
@@ -1262,7 +1262,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_11/segmentation/image_raw
       offered_qos_profiles:
@@ -1285,7 +1285,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_12/color/image_raw
       offered_qos_profiles:
@@ -1308,7 +1308,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_12/color/camera_info
       offered_qos_profiles:
@@ -1331,7 +1331,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_12/segmentation/image_raw
       offered_qos_profiles:
@@ -1354,7 +1354,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_13/color/image_raw
       offered_qos_profiles:
@@ -1377,7 +1377,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_13/color/camera_info
       offered_qos_profiles:
@@ -1400,7 +1400,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_13/segmentation/image_raw
       offered_qos_profiles:
@@ -1423,7 +1423,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_14/color/image_raw
       offered_qos_profiles:
@@ -1446,7 +1446,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_14/color/camera_info
       offered_qos_profiles:
@@ -1469,7 +1469,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_14/segmentation/image_raw
       offered_qos_profiles:
@@ -1492,7 +1492,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_15/color/image_raw
       offered_qos_profiles:
@@ -1515,7 +1515,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_15/color/camera_info
       offered_qos_profiles:
@@ -1538,7 +1538,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_15/segmentation/image_raw
       offered_qos_profiles:
@@ -1561,7 +1561,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_16/color/image_raw
       offered_qos_profiles:
@@ -1584,7 +1584,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_16/color/camera_info
       offered_qos_profiles:
@@ -1607,7 +1607,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_16/segmentation/image_raw
       offered_qos_profiles:
@@ -1630,7 +1630,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_17/color/image_raw
       offered_qos_profiles:
@@ -1653,7 +1653,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_17/color/camera_info
       offered_qos_profiles:
@@ -1676,7 +1676,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_17/segmentation/image_raw
       offered_qos_profiles:
@@ -1699,7 +1699,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_18/color/image_raw
       offered_qos_profiles:
@@ -1722,7 +1722,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_18/color/camera_info
       offered_qos_profiles:
@@ -1745,7 +1745,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 8
+  - message_count: 13
     topic_metadata:
       name: /orbit_18/segmentation/image_raw
       offered_qos_profiles:

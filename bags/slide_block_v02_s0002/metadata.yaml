@@ -27,11 +27,11 @@ rosbag2_bagfile_information:
   files:
   - duration:
       nanoseconds: 6200000000
-    message_count: 2731
+    message_count: 2971
     path: slide_block_v02_s0002.mcap
     starting_time:
       nanoseconds_since_epoch: 1700000000000000000
-  message_count: 2731
+  message_count: 2971
   relative_file_paths:
   - slide_block_v02_s0002.mcap
   ros_distro: rosbags
@@ -292,7 +292,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /front/segmentation/image_raw
       offered_qos_profiles:
@@ -361,7 +361,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /left/segmentation/image_raw
       offered_qos_profiles:
@@ -430,7 +430,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /right/segmentation/image_raw
       offered_qos_profiles:
@@ -453,7 +453,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_00/color/image_raw
       offered_qos_profiles:
@@ -476,7 +476,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_00/color/camera_info
       offered_qos_profiles:
@@ -499,7 +499,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_00/segmentation/image_raw
       offered_qos_profiles:
@@ -522,7 +522,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_01/color/image_raw
       offered_qos_profiles:
@@ -545,7 +545,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_01/color/camera_info
       offered_qos_profiles:
@@ -568,7 +568,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_01/segmentation/image_raw
       offered_qos_profiles:
@@ -591,7 +591,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_02/color/image_raw
       offered_qos_profiles:
@@ -614,7 +614,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_02/color/camera_info
       offered_qos_profiles:
@@ -637,7 +637,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_02/segmentation/image_raw
       offered_qos_profiles:
@@ -660,7 +660,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_03/color/image_raw
       offered_qos_profiles:
@@ -683,7 +683,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_03/color/camera_info
       offered_qos_profiles:
@@ -706,7 +706,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_03/segmentation/image_raw
       offered_qos_profiles:
@@ -729,7 +729,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_04/color/image_raw
       offered_qos_profiles:
@@ -752,7 +752,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_04/color/camera_info
       offered_qos_profiles:
@@ -775,7 +775,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_04/segmentation/image_raw
       offered_qos_profiles:
@@ -798,7 +798,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_05/color/image_raw
       offered_qos_profiles:
@@ -821,7 +821,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_05/color/camera_info
       offered_qos_profiles:
@@ -844,7 +844,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_05/segmentation/image_raw
       offered_qos_profiles:
@@ -867,7 +867,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_06/color/image_raw
       offered_qos_profiles:
@@ -890,7 +890,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_06/color/camera_info
       offered_qos_profiles:
@@ -913,7 +913,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_06/segmentation/image_raw
       offered_qos_profiles:
@@ -936,7 +936,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_07/color/image_raw
       offered_qos_profiles:
@@ -959,7 +959,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_07/color/camera_info
       offered_qos_profiles:
@@ -982,7 +982,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_07/segmentation/image_raw
       offered_qos_profiles:
@@ -1005,7 +1005,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_08/color/image_raw
       offered_qos_profiles:
@@ -1028,7 +1028,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_08/color/camera_info
       offered_qos_profiles:
@@ -1051,7 +1051,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_08/segmentation/image_raw
       offered_qos_profiles:
@@ -1074,7 +1074,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_09/color/image_raw
       offered_qos_profiles:
@@ -1097,7 +1097,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_09/color/camera_info
       offered_qos_profiles:
@@ -1120,7 +1120,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_09/segmentation/image_raw
       offered_qos_profiles:
@@ -1143,7 +1143,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_10/color/image_raw
       offered_qos_profiles:
@@ -1166,7 +1166,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_10/color/camera_info
       offered_qos_profiles:
@@ -1189,7 +1189,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_10/segmentation/image_raw
       offered_qos_profiles:
@@ -1212,7 +1212,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_11/color/image_raw
       offered_qos_profiles:
@@ -1235,7 +1235,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_11/color/camera_info
       offered_qos_profiles:
@@ -1258,7 +1258,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_11/segmentation/image_raw
       offered_qos_profiles:
@@ -1281,7 +1281,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_12/color/image_raw
       offered_qos_profiles:
@@ -1304,7 +1304,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_12/color/camera_info
       offered_qos_profiles:
@@ -1327,7 +1327,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_12/segmentation/image_raw
       offered_qos_profiles:
@@ -1350,7 +1350,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_13/color/image_raw
       offered_qos_profiles:
@@ -1373,7 +1373,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_13/color/camera_info
       offered_qos_profiles:
@@ -1396,7 +1396,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_13/segmentation/image_raw
       offered_qos_profiles:
@@ -1419,7 +1419,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_14/color/image_raw
       offered_qos_profiles:
@@ -1442,7 +1442,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_14/color/camera_info
       offered_qos_profiles:
@@ -1465,7 +1465,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_14/segmentation/image_raw
       offered_qos_profiles:
@@ -1488,7 +1488,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_15/color/image_raw
       offered_qos_profiles:
@@ -1511,7 +1511,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_15/color/camera_info
       offered_qos_profiles:
@@ -1534,7 +1534,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_15/segmentation/image_raw
       offered_qos_profiles:
@@ -1557,7 +1557,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_16/color/image_raw
       offered_qos_profiles:
@@ -1580,7 +1580,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_16/color/camera_info
       offered_qos_profiles:
@@ -1603,7 +1603,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_16/segmentation/image_raw
       offered_qos_profiles:
@@ -1626,7 +1626,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_17/color/image_raw
       offered_qos_profiles:
@@ -1649,7 +1649,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_17/color/camera_info
       offered_qos_profiles:
@@ -1672,7 +1672,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_17/segmentation/image_raw
       offered_qos_profiles:
@@ -1695,7 +1695,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_18/color/image_raw
       offered_qos_profiles:
@@ -1718,7 +1718,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_18/color/camera_info
       offered_qos_profiles:
@@ -1741,7 +1741,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 6
+  - message_count: 10
     topic_metadata:
       name: /orbit_18/segmentation/image_raw
       offered_qos_profiles:

@@ -32,11 +32,11 @@ rosbag2_bagfile_information:
   files:
   - duration:
       nanoseconds: 8300000000
-    message_count: 3709
+    message_count: 4069
     path: stack_blocks_v01_s0001.mcap
     starting_time:
       nanoseconds_since_epoch: 1700000000000000000
-  message_count: 3709
+  message_count: 4069
   relative_file_paths:
   - stack_blocks_v01_s0001.mcap
   ros_distro: rosbags
@@ -297,7 +297,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /front/segmentation/image_raw
       offered_qos_profiles:
@@ -366,7 +366,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /left/segmentation/image_raw
       offered_qos_profiles:
@@ -435,7 +435,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /right/segmentation/image_raw
       offered_qos_profiles:
@@ -458,7 +458,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_00/color/image_raw
       offered_qos_profiles:
@@ -481,7 +481,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_00/color/camera_info
       offered_qos_profiles:
@@ -504,7 +504,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_00/segmentation/image_raw
       offered_qos_profiles:
@@ -527,7 +527,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_01/color/image_raw
       offered_qos_profiles:
@@ -550,7 +550,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_01/color/camera_info
       offered_qos_profiles:
@@ -573,7 +573,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_01/segmentation/image_raw
       offered_qos_profiles:
@@ -596,7 +596,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_02/color/image_raw
       offered_qos_profiles:
@@ -619,7 +619,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_02/color/camera_info
       offered_qos_profiles:
@@ -642,7 +642,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_02/segmentation/image_raw
       offered_qos_profiles:
@@ -665,7 +665,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_03/color/image_raw
       offered_qos_profiles:
@@ -688,7 +688,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_03/color/camera_info
       offered_qos_profiles:
@@ -711,7 +711,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_03/segmentation/image_raw
       offered_qos_profiles:
@@ -734,7 +734,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_04/color/image_raw
       offered_qos_profiles:
@@ -757,7 +757,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_04/color/camera_info
       offered_qos_profiles:
@@ -780,7 +780,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_04/segmentation/image_raw
       offered_qos_profiles:
@@ -803,7 +803,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_05/color/image_raw
       offered_qos_profiles:
@@ -826,7 +826,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_05/color/camera_info
       offered_qos_profiles:
@@ -849,7 +849,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_05/segmentation/image_raw
       offered_qos_profiles:
@@ -872,7 +872,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_06/color/image_raw
       offered_qos_profiles:
@@ -895,7 +895,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_06/color/camera_info
       offered_qos_profiles:
@@ -918,7 +918,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_06/segmentation/image_raw
       offered_qos_profiles:
@@ -941,7 +941,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_07/color/image_raw
       offered_qos_profiles:
@@ -964,7 +964,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_07/color/camera_info
       offered_qos_profiles:
@@ -987,7 +987,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_07/segmentation/image_raw
       offered_qos_profiles:
@@ -1010,7 +1010,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_08/color/image_raw
       offered_qos_profiles:
@@ -1033,7 +1033,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_08/color/camera_info
       offered_qos_profiles:
@@ -1056,7 +1056,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_08/segmentation/image_raw
       offered_qos_profiles:
@@ -1079,7 +1079,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_09/color/image_raw
       offered_qos_profiles:
@@ -1102,7 +1102,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_09/color/camera_info
       offered_qos_profiles:
@@ -1125,7 +1125,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_09/segmentation/image_raw
       offered_qos_profiles:
@@ -1148,7 +1148,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_10/color/image_raw
       offered_qos_profiles:
@@ -1171,7 +1171,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_10/color/camera_info
       offered_qos_profiles:
@@ -1194,7 +1194,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_10/segmentation/image_raw
       offered_qos_profiles:
@@ -1217,7 +1217,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_11/color/image_raw
       offered_qos_profiles:
@@ -1240,7 +1240,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_11/color/camera_info
       offered_qos_profiles:
@@ -1263,7 +1263,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_11/segmentation/image_raw
       offered_qos_profiles:
@@ -1286,7 +1286,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_12/color/image_raw
       offered_qos_profiles:
@@ -1309,7 +1309,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_12/color/camera_info
       offered_qos_profiles:
@@ -1332,7 +1332,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_12/segmentation/image_raw
       offered_qos_profiles:
@@ -1355,7 +1355,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_13/color/image_raw
       offered_qos_profiles:
@@ -1378,7 +1378,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_13/color/camera_info
       offered_qos_profiles:
@@ -1401,7 +1401,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_13/segmentation/image_raw
       offered_qos_profiles:
@@ -1424,7 +1424,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_14/color/image_raw
       offered_qos_profiles:
@@ -1447,7 +1447,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_14/color/camera_info
       offered_qos_profiles:
@@ -1470,7 +1470,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_14/segmentation/image_raw
       offered_qos_profiles:
@@ -1493,7 +1493,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_15/color/image_raw
       offered_qos_profiles:
@@ -1516,7 +1516,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_15/color/camera_info
       offered_qos_profiles:
@@ -1539,7 +1539,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_15/segmentation/image_raw
       offered_qos_profiles:
@@ -1562,7 +1562,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_16/color/image_raw
       offered_qos_profiles:
@@ -1585,7 +1585,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_16/color/camera_info
       offered_qos_profiles:
@@ -1608,7 +1608,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_16/segmentation/image_raw
       offered_qos_profiles:
@@ -1631,7 +1631,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_17/color/image_raw
       offered_qos_profiles:
@@ -1654,7 +1654,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_17/color/camera_info
       offered_qos_profiles:
@@ -1677,7 +1677,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_17/segmentation/image_raw
       offered_qos_profiles:
@@ -1700,7 +1700,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_18/color/image_raw
       offered_qos_profiles:
@@ -1723,7 +1723,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_18/color/camera_info
       offered_qos_profiles:
@@ -1746,7 +1746,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 9
+  - message_count: 15
     topic_metadata:
       name: /orbit_18/segmentation/image_raw
       offered_qos_profiles:

@@ -28,11 +28,11 @@ rosbag2_bagfile_information:
   files:
   - duration:
       nanoseconds: 5600000000
-    message_count: 2563
+    message_count: 2803
     path: turn_tap_v01_s0001.mcap
     starting_time:
       nanoseconds_since_epoch: 1700000000000000000
-  message_count: 2563
+  message_count: 2803
   relative_file_paths:
   - turn_tap_v01_s0001.mcap
   ros_distro: rosbags
@@ -293,7 +293,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /front/segmentation/image_raw
       offered_qos_profiles:
@@ -362,7 +362,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /left/segmentation/image_raw
       offered_qos_profiles:
@@ -431,7 +431,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /right/segmentation/image_raw
       offered_qos_profiles:
@@ -454,7 +454,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_00/color/image_raw
       offered_qos_profiles:
@@ -477,7 +477,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_00/color/camera_info
       offered_qos_profiles:
@@ -500,7 +500,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_00/segmentation/image_raw
       offered_qos_profiles:
@@ -523,7 +523,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_01/color/image_raw
       offered_qos_profiles:
@@ -546,7 +546,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_01/color/camera_info
       offered_qos_profiles:
@@ -569,7 +569,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_01/segmentation/image_raw
       offered_qos_profiles:
@@ -592,7 +592,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_02/color/image_raw
       offered_qos_profiles:
@@ -615,7 +615,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_02/color/camera_info
       offered_qos_profiles:
@@ -638,7 +638,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_02/segmentation/image_raw
       offered_qos_profiles:
@@ -661,7 +661,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_03/color/image_raw
       offered_qos_profiles:
@@ -684,7 +684,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_03/color/camera_info
       offered_qos_profiles:
@@ -707,7 +707,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_03/segmentation/image_raw
       offered_qos_profiles:
@@ -730,7 +730,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_04/color/image_raw
       offered_qos_profiles:
@@ -753,7 +753,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_04/color/camera_info
       offered_qos_profiles:
@@ -776,7 +776,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_04/segmentation/image_raw
       offered_qos_profiles:
@@ -799,7 +799,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_05/color/image_raw
       offered_qos_profiles:
@@ -822,7 +822,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_05/color/camera_info
       offered_qos_profiles:
@@ -845,7 +845,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_05/segmentation/image_raw
       offered_qos_profiles:
@@ -868,7 +868,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_06/color/image_raw
       offered_qos_profiles:
@@ -891,7 +891,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_06/color/camera_info
       offered_qos_profiles:
@@ -914,7 +914,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_06/segmentation/image_raw
       offered_qos_profiles:
@@ -937,7 +937,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_07/color/image_raw
       offered_qos_profiles:
@@ -960,7 +960,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_07/color/camera_info
       offered_qos_profiles:
@@ -983,7 +983,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_07/segmentation/image_raw
       offered_qos_profiles:
@@ -1006,7 +1006,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_08/color/image_raw
       offered_qos_profiles:
@@ -1029,7 +1029,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_08/color/camera_info
       offered_qos_profiles:
@@ -1052,7 +1052,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_08/segmentation/image_raw
       offered_qos_profiles:
@@ -1075,7 +1075,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_09/color/image_raw
       offered_qos_profiles:
@@ -1098,7 +1098,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_09/color/camera_info
       offered_qos_profiles:
@@ -1121,7 +1121,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_09/segmentation/image_raw
       offered_qos_profiles:
@@ -1144,7 +1144,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_10/color/image_raw
       offered_qos_profiles:
@@ -1167,7 +1167,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_10/color/camera_info
       offered_qos_profiles:
@@ -1190,7 +1190,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_10/segmentation/image_raw
       offered_qos_profiles:
@@ -1213,7 +1213,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_11/color/image_raw
       offered_qos_profiles:
@@ -1236,7 +1236,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_11/color/camera_info
       offered_qos_profiles:
@@ -1259,7 +1259,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_11/segmentation/image_raw
       offered_qos_profiles:
@@ -1282,7 +1282,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_12/color/image_raw
       offered_qos_profiles:
@@ -1305,7 +1305,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_12/color/camera_info
       offered_qos_profiles:
@@ -1328,7 +1328,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_12/segmentation/image_raw
       offered_qos_profiles:
@@ -1351,7 +1351,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_13/color/image_raw
       offered_qos_profiles:
@@ -1374,7 +1374,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_13/color/camera_info
       offered_qos_profiles:
@@ -1397,7 +1397,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_13/segmentation/image_raw
       offered_qos_profiles:
@@ -1420,7 +1420,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_14/color/image_raw
       offered_qos_profiles:
@@ -1443,7 +1443,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_14/color/camera_info
       offered_qos_profiles:
@@ -1466,7 +1466,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_14/segmentation/image_raw
       offered_qos_profiles:
@@ -1489,7 +1489,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_15/color/image_raw
       offered_qos_profiles:
@@ -1512,7 +1512,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_15/color/camera_info
       offered_qos_profiles:
@@ -1535,7 +1535,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_15/segmentation/image_raw
       offered_qos_profiles:
@@ -1558,7 +1558,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_16/color/image_raw
       offered_qos_profiles:
@@ -1581,7 +1581,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_16/color/camera_info
       offered_qos_profiles:
@@ -1604,7 +1604,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_16/segmentation/image_raw
       offered_qos_profiles:
@@ -1627,7 +1627,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_17/color/image_raw
       offered_qos_profiles:
@@ -1650,7 +1650,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_17/color/camera_info
       offered_qos_profiles:
@@ -1673,7 +1673,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_17/segmentation/image_raw
       offered_qos_profiles:
@@ -1696,7 +1696,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_18/color/image_raw
       offered_qos_profiles:
@@ -1719,7 +1719,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_18/color/camera_info
       offered_qos_profiles:
@@ -1742,7 +1742,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 7
+  - message_count: 11
     topic_metadata:
       name: /orbit_18/segmentation/image_raw
       offered_qos_profiles:

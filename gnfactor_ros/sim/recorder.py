@@ -4,10 +4,12 @@ Bag design (a default episode of 4-15 s is 1.1-3.5 MB, well under 10 MB):
 - every state tick (100 Hz): /xarm/joint_states, /xarm/gripper_states, /xarm/tcp_pose;
 - every camera tick (10 Hz): front colour (rgb8) + aligned depth (16UC1 mm) + both camera_infos,
   left and right colour + camera_info: the frames a dataset is built from;
-- every rest frame (the frame that ends a keyframe step, and the first frame): the 19 orbit
-  views (rgb8 + camera_info) and the object segmentation of every camera (16UC1 ids): the extra
-  views are only needed where the scene is at rest at a keyframe, which is where the neural field
-  is supervised;
+- every rest frame (the frame that ends a keyframe step, and the first frame) and every frame
+  where the arm comes to rest (all joint speeds fall to PerAct's 0.1 rad/s): the 19 orbit views
+  (rgb8 + camera_info) and the object segmentation of every camera (16UC1 ids). The neural field
+  is supervised at the training samples' observation frames, which are the discovered
+  keyframes; PerAct's rule finds an arrival at its first slow frame, 1-3 frames before the step
+  ends, so both kinds of frame get the extra views;
 - latched at the start: /instruction, /calibration, /sim/object_descriptions; at the end
   /sim/episode (task, variation, variant, seed, success, the expert's keyframes), also in the
   bag's metadata custom_data.
@@ -22,6 +24,7 @@ import numpy as np
 import yaml
 
 from gnfactor_ros.core.action_coding import ContinuousAction
+from gnfactor_ros.core.keyframes import KeyframeConfig
 from gnfactor_ros.core.rotation import matrix_to_quaternion
 from gnfactor_ros.data import messages, topics
 from gnfactor_ros.data.bag_writer import BagWriter
@@ -32,6 +35,8 @@ from gnfactor_ros.sim.render import depth_to_millimetres
 # Stamps: sim time after a fixed epoch (2023-11-14), so equal seeds give byte-equal bags.
 EPOCH_NS = 1_700_000_000 * 1_000_000_000
 Messages = list[tuple[str, object]]       # (topic, message) in publication order
+# The joint speed below which PerAct's keyframe discovery treats the arm as at rest.
+SLOW_RAD_S = KeyframeConfig().velocity_threshold
 
 
 def stamp_of(physics: CellPhysics, epoch_ns: int = EPOCH_NS) -> int:
@@ -119,6 +124,8 @@ class EpisodeRecorder:
         self.segmentation = segmentation
         self.writer: BagWriter | None = None
         self.frames = 0
+        self._slow = True                 # an episode starts at rest (its first rest frame)
+        self._extras_at = -1              # stamp of the last frame that got the extra views
 
     def _write(self, items: Messages, stamp: int) -> None:
         for topic, msg in items:
@@ -139,9 +146,18 @@ class EpisodeRecorder:
         stamp = stamp_of(physics)
         self._write(frame_messages(self.cell, stamp), stamp)
         self.frames += 1
+        slow = bool(np.all(np.abs(physics.qd) <= SLOW_RAD_S))
+        if slow and not self._slow:
+            self._write_extras(stamp)     # the arm arrives: where keyframe discovery fires
+        self._slow = slow
 
     def on_rest(self, physics: CellPhysics) -> None:
-        stamp = stamp_of(physics)
+        self._write_extras(stamp_of(physics))
+
+    def _write_extras(self, stamp: int) -> None:
+        if stamp == self._extras_at:
+            return
+        self._extras_at = stamp
         self._write(rest_messages(self.cell, stamp, orbit=self.orbit,
                                   segmentation=self.segmentation), stamp)
 
