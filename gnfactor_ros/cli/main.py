@@ -6,12 +6,12 @@ import argparse
 import logging
 import sys
 
-from gnfactor_ros.cli import bench, demo, info, launch, sim
+from gnfactor_ros.cli import bench, demo, info, launch, sim, train
 from gnfactor_ros.cli import eval as eval_cli      # not `eval`: keep the builtin unshadowed
 from gnfactor_ros.runtime import keep_freed_memory
 
 SUBCOMMANDS = {'launch': launch, 'demo': demo, 'info': info, 'bench': bench, 'sim': sim,
-               'eval': eval_cli}
+               'train': train, 'eval': eval_cli}
 
 
 def build_parser() -> argparse.ArgumentParser:

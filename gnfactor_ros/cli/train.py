@@ -1,0 +1,98 @@
+"""`gnfactor train`: demo bags -> dataset cache -> joint GNFactor training (or PerAct baseline).
+
+Multi-GPU: launch the same command through torchrun, one process per GPU; the global batch
+(--batch-size) is split evenly over the processes:
+    torchrun --nproc_per_node=2 -m gnfactor_ros.cli.main train --config paper --device cuda ...
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+import torch
+
+HELP = ('train GNFactor (or --baseline peract) from demo bags: checkpoints, CSV log, curves and '
+        'rendered views under --out; multi-GPU: torchrun --nproc_per_node=2 -m '
+        'gnfactor_ros.cli.main train ...')
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('--config', default='cpu', help="model config: 'cpu', 'paper' or a path")
+    parser.add_argument('--bags', type=Path, required=True,
+                        help='folder of demo bags (rosbag2), e.g. bags/')
+    parser.add_argument('--out', type=Path, required=True,
+                        help='run folder: checkpoints/, train_log.csv, curves.png, renders/')
+    parser.add_argument('--cache', type=Path,
+                        help='dataset cache folder (default: OUT/cache); reused until the bags '
+                             'or the dataset settings change; share it between runs')
+    parser.add_argument('--steps', type=int, help='training steps (default: optim.iterations)')
+    parser.add_argument('--batch-size', type=int,
+                        help='global batch, split over torchrun processes (default: optim)')
+    parser.add_argument('--baseline', choices=('peract',),
+                        help='peract: the same training with the neural field off')
+    parser.add_argument('--device', default='cuda' if torch.cuda.is_available() else 'cpu')
+    parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument('--checkpoint-every', type=int, default=500)
+    parser.add_argument('--log-every', type=int, default=10)
+    parser.add_argument('--render-every', type=int, default=500,
+                        help='render a view through the field every N steps (0: never)')
+    parser.add_argument('--rays', type=int, help='rays per sample (default: render section)')
+    parser.add_argument('--no-augment', action='store_true', help='no SE(3) augmentation')
+    parser.add_argument('--teacher', default='sim_semantic',
+                        help='teacher backend for the feature targets (dataset cache)')
+    parser.add_argument('--teacher-model', default='', help="the teacher's model folder / hub id")
+    parser.add_argument('--fresh', action='store_true',
+                        help='start from scratch even if OUT/checkpoints/last.pt exists')
+    parser.add_argument('--no-progress', action='store_true', help='no progress bars')
+
+
+def run(args: argparse.Namespace) -> int:
+    from gnfactor_ros.model.config import load_config
+    from gnfactor_ros.training import distributed
+    from gnfactor_ros.training.augment import AugmentConfig, augment_sample
+    from gnfactor_ros.training.dataset import build_dataset, DatasetConfig, TrainingDataset
+    from gnfactor_ros.training.trainer import train, TrainConfig
+
+    model = load_config(args.config)
+    config = TrainConfig(
+        model_config=model, out=args.out, steps=args.steps, batch_size=args.batch_size,
+        checkpoint_every=args.checkpoint_every, log_every=args.log_every,
+        render_every=args.render_every, seed=args.seed, device=args.device,
+        baseline=args.baseline or '', num_rays=args.rays, augment=not args.no_augment)
+    context = distributed.init_distributed(args.device)
+    dataset_config = DatasetConfig(model_config=str(args.config), teacher=args.teacher,
+                                   teacher_model=args.teacher_model)
+    cache_dir = args.cache or args.out / 'cache'
+    progress = not args.no_progress and context.is_main
+    # Rank 0 builds the cache; the others then find it complete and reuse it (no races).
+    if context.is_main:
+        cache = build_dataset(args.bags, cache_dir, dataset_config, progress=progress)
+    distributed.barrier(context)
+    if not context.is_main:
+        cache = build_dataset(args.bags, cache_dir, dataset_config, progress=False)
+    device = context.device if context.device.type == 'cuda' else torch.device('cpu')
+    policy_model = config.policy_config          # no rays for the baseline
+
+    def shift(sample, rng):  # noqa: ANN001, ANN202 - the dataset's Augment callable
+        return augment_sample(sample, rng, AugmentConfig(), model.scene)
+
+    augment = shift if config.augment else None
+    dataset = TrainingDataset(cache, policy_model, augment=augment, num_rays=config.num_rays,
+                              seed=config.seed, device=device)
+    render_dataset = TrainingDataset(cache, policy_model, augment=None,
+                                     num_rays=config.num_rays, seed=config.seed, device=device,
+                                     language=dataset.language)
+    result = train(config, dataset, resume=not args.fresh, render_dataset=render_dataset,
+                   progress=progress)
+    if context.is_main or not os.environ.get('RANK'):
+        print(f'trained {config.baseline or "gnfactor"} ({model.name}) to step {result.step} on '
+              f'{len(dataset)} samples (cache {cache_dir}, manifest {cache.manifest_hash[:12]})')
+        print(f'checkpoint: {result.checkpoint}')
+        print(f'log:        {result.csv}')
+        print(f'curves:     {result.curves}')
+        if result.renders:
+            print(f'renders:    {result.renders[-1].parent} ({len(result.renders)} PNGs, last '
+                  f'PSNR {result.logs.get("render_psnr", float("nan")):.2f} dB)')
+    return 0
