@@ -100,7 +100,10 @@ def test_player_restamps_header_stamps_by_the_play_start_offset():
     original = {m.topic: m for m in read_messages(BAG, {FRONT, topics.INSTRUCTION})}
     last = {topic: raw for _, topic, raw in published}
     image = messages.deserialize(last[FRONT], messages.IMAGE)
-    assert messages.stamp_ns(image) == messages.stamp_ns(original[FRONT].msg) + 7 * NS
+    # At rate 8 the stamps are squeezed like the playback: 8x closer to the bag's start.
+    bag_time = messages.stamp_ns(original[FRONT].msg) - t0
+    assert status[0]['bag_start_ns'] == t0 and status[0]['rate'] == 8.0
+    assert messages.stamp_ns(image) == t0 + 7 * NS + round(bag_time / 8)
     assert last[topics.INSTRUCTION] == messages.serialize(original[topics.INSTRUCTION].msg)
 
 
@@ -290,3 +293,15 @@ def test_camera_load_bag_is_readable_at_its_size_and_rate(tmp_path):
         latched = {c.topic for c in reader.connections
                    if c.ext.offered_qos_profiles[0].durability == QosDurability.TRANSIENT_LOCAL}
     assert latched == {topics.INSTRUCTION, topics.CALIBRATION}
+
+
+def test_restamp_at_half_rate_spreads_stamps_like_the_playback():
+    """At rate 0.5 a message 1 s into the bag is published 2 s after the start: its stamp too."""
+    from gnfactor_ros.suite.bag_play import played_stamp
+    start, offset = 1_700_000_000 * NS, 97 * NS
+    image = messages.image(np.zeros((2, 2, 3), np.uint8), 'rgb8', start + NS, 'f')
+    raw = restamp_cdr(messages.serialize(image), offset, bag_start_ns=start, rate=0.5)
+    assert messages.stamp_ns(messages.deserialize(raw, messages.IMAGE)) == start + offset + 2 * NS
+    assert played_stamp(start + NS, offset, bag_start_ns=start, rate=0.5) == \
+        start + offset + 2 * NS
+    assert played_stamp(start + NS, offset, bag_start_ns=start) == start + offset + NS

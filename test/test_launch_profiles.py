@@ -49,6 +49,14 @@ def test_replay_scorer_requests_each_demo_step_and_scores_answers():
     assert (first.episode, first.step) == (0, 0)
     assert first.observe_after_ns == demo.steps[0].observe_after_ns + 1000
     assert scorer.on_bag_status({'state': 'playing', 'index': 0}) == []   # no repeat
+    half = ReplayScorer([demo], ActionCoder(load_config('cpu').scene))
+    start = demo.steps[0].observe_after_ns + 1                           # the bag's first stamp
+    (slow,) = half.on_bag_status({'state': 'playing', 'index': 0, 'offset_ns': 1000,
+                                  'bag_start_ns': start, 'rate': 0.5})
+    (later,) = half.on_keyframe(_answer(demo, 0))
+    # At half rate the step frame comes twice as long after the start as in the bag.
+    assert later.observe_after_ns - slow.observe_after_ns == pytest.approx(
+        2 * (demo.steps[1].observe_after_ns - demo.steps[0].observe_after_ns), abs=2)
     (second,) = scorer.on_keyframe(_answer(demo, 0))
     assert second.step == 1 and second.observe_after_ns > first.observe_after_ns
     assert scorer.on_keyframe(_answer(demo, 0, shift=0.5)) == []          # answered already

@@ -197,8 +197,16 @@ HEADER_TYPES = header_types()
 _ENDIAN = {b'\x00\x01': '<iI', b'\x00\x00': '>iI'}     # CDR_LE, CDR_BE encapsulation
 
 
-def restamp_cdr(raw: bytes, offset_ns: int) -> bytes:
-    """CDR bytes of a message that starts with a Header, with its stamp shifted by offset_ns.
+def played_stamp(stamp_ns: int, offset_ns: int, *, bag_start_ns: int = 0,
+                 rate: float = 1.0) -> int:
+    """Where a bag stamp lands when restamped: shifted by offset_ns and, at rate != 1, spread
+    around the bag's start like the playback (so a stamp is the wall time it is published)."""
+    return stamp_ns + offset_ns + round((stamp_ns - bag_start_ns) * (1.0 / rate - 1.0))
+
+
+def restamp_cdr(raw: bytes, offset_ns: int, *, bag_start_ns: int = 0,
+                rate: float = 1.0) -> bytes:
+    """CDR bytes of a message that starts with a Header, with its stamp mapped by played_stamp.
 
     The 4-byte encapsulation header is followed by Header.stamp (int32 sec, uint32 nanosec,
     both 4-aligned): one copy with those 8 bytes replaced. A zero stamp ('unset') and a result
@@ -210,7 +218,8 @@ def restamp_cdr(raw: bytes, offset_ns: int) -> bytes:
     sec, nanosec = struct.unpack_from(layout, raw, 4)
     if sec == 0 and nanosec == 0:
         return raw
-    new_sec, new_nanosec = divmod(sec * NS + nanosec + offset_ns, NS)
+    stamp = played_stamp(sec * NS + nanosec, offset_ns, bag_start_ns=bag_start_ns, rate=rate)
+    new_sec, new_nanosec = divmod(stamp, NS)
     if not -2**31 <= new_sec < 2**31:
         return raw
     return raw[:4] + struct.pack(layout, new_sec, new_nanosec) + raw[12:]

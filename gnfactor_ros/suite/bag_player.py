@@ -23,14 +23,17 @@ from gnfactor_ros.suite.bag_play import (BagInfo, BagPlayConfig, HEADER_TYPES, P
 from gnfactor_ros.suite.health import Health
 
 PLAYING, DONE = 'playing', 'done'
-STATUS_KEYS = ('state', 'bag', 'index', 'count', 'offset_ns', 'messages')
+STATUS_KEYS = ('state', 'bag', 'index', 'count', 'offset_ns', 'messages', 'bag_start_ns',
+               'rate')
 
 
 def status_message(state: str, bag: str, index: int, count: int, offset_ns: int,
-                   published: int) -> object:
-    """The std_msgs/String YAML status of protocol.BAG_PLAY_STATUS."""
+                   published: int, bag_start_ns: int = 0, rate: float = 1.0) -> object:
+    """The std_msgs/String YAML status of protocol.BAG_PLAY_STATUS (with what maps a bag
+    stamp to its restamped one: suite.bag_play.played_stamp)."""
     return messages.string(yaml.safe_dump(
-        dict(zip(STATUS_KEYS, (state, bag, index, count, offset_ns, published))),
+        dict(zip(STATUS_KEYS, (state, bag, index, count, offset_ns, published, bag_start_ns,
+                               rate))),
         default_flow_style=True, width=1000, sort_keys=False).strip())
 
 
@@ -100,7 +103,7 @@ class Player:
             schedule = PlaySchedule(bag.start_ns, self.config.rate, clock=self.clock)
             offset = self.wall_ns() - bag.start_ns if self.config.restamp else 0
             self.status(status_message(PLAYING, str(bag.path), index, len(self.plan.bags),
-                                       offset, self.published))
+                                       offset, self.published, bag.start_ns, self.config.rate))
             for connection, log_time, raw in itertools.chain([first] if first else [], items):
                 wait = schedule.wait_s(log_time)
                 if (wait > 0 and self._sleep(wait)) or self.stopped:
@@ -108,7 +111,8 @@ class Player:
                 # Behind schedule: publish anyway (a replay never drops), count how late.
                 self.health.latency('lateness', max(0.0, -schedule.wait_s(log_time)))
                 if offset and connection.msgtype in HEADER_TYPES:
-                    raw = restamp_cdr(raw, offset)
+                    raw = restamp_cdr(raw, offset, bag_start_ns=bag.start_ns,
+                                      rate=self.config.rate)
                 self.publish(sources[connection.topic], raw)
                 self.published += 1
                 self.health.count('messages_published')

@@ -27,6 +27,7 @@ from gnfactor_ros.core.keyframes import discover_keyframes
 from gnfactor_ros.core.rotation import quaternion_angular_distance
 from gnfactor_ros.data import messages, topics
 from gnfactor_ros.data.bag_reader import load_episode, read_messages
+from gnfactor_ros.suite.bag_play import played_stamp
 from gnfactor_ros.suite.params import param
 from gnfactor_ros.suite.protocol import KeyframeCommand, StepRequest
 
@@ -102,7 +103,7 @@ class ReplayScorer:
         self.demos = demos
         self.coder = coder
         self.scores: dict[tuple[int, int], StepScore] = {}
-        self._offset_ns = 0
+        self._mapping = (0, 0, 1.0)                 # bag_play's restamp: offset, start, rate
         self._episode = -1
 
     def on_bag_status(self, status: dict) -> list[StepRequest]:
@@ -112,13 +113,16 @@ class ReplayScorer:
         index = int(status['index'])
         if index >= len(self.demos) or index == self._episode:
             return []
-        self._episode, self._offset_ns = index, int(status.get('offset_ns', 0))
+        self._episode = index
+        self._mapping = (int(status.get('offset_ns', 0)), int(status.get('bag_start_ns', 0)),
+                         float(status.get('rate', 1.0)))
         return [self._request(0)]
 
     def _request(self, step: int) -> StepRequest:
-        demo = self.demos[self._episode]
-        return StepRequest(self._episode, step,
-                           demo.steps[step].observe_after_ns + self._offset_ns)
+        offset, bag_start, rate = self._mapping
+        stamp = self.demos[self._episode].steps[step].observe_after_ns
+        return StepRequest(self._episode, step, played_stamp(stamp, offset,
+                                                             bag_start_ns=bag_start, rate=rate))
 
     def on_keyframe(self, keyframe: KeyframeCommand) -> list[StepRequest]:
         """Score an answer for the current bag; ask for the next step."""
