@@ -183,6 +183,15 @@ def test_stale_joint_states_mid_motion_stop_the_arm(planner):
     assert len(loop.stops) == 1 and 0.25 <= loop.stops[0] - start <= 0.25 + 0.03
 
 
+def test_a_stall_of_the_executor_itself_is_not_blamed_on_the_arm(planner):
+    loop = Loop(planner)
+    loop.keyframe(keyframe(planner))
+    loop.run(0.5)
+    later = loop.t + 0.6                     # the executor's process slept 0.6 s
+    assert loop.executor.tick(later).stop is False          # queued states not read yet
+    assert loop.executor.tick(later + 0.02).status.reason == 'joint_states_stale'
+
+
 def test_an_emergency_stop_mid_motion_stops_at_once(planner):
     loop = Loop(planner)
     loop.keyframe(keyframe(planner))

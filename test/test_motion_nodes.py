@@ -160,23 +160,26 @@ def test_an_emergency_stop_halts_the_arm_within_one_control_period(rig):
     time.sleep(0.5)
     pressed = rig.probe.now_ns()
     rig.estop(protocol.emergency_stop(True))
-    status = rig.finished(step, 5)
-    assert (status.state, status.reason) == ('stopped', 'emergency_stop')
-    time.sleep(0.3)
-    states = rig.joints()
-    received = int(re.findall(r'emergency stop ACTIVE: halted at (\d+) ns', rig.sim.output())[-1])
-    moving = [t for (t, q), (_, p) in zip(states[1:], states) if not np.array_equal(q, p)]
-    assert any(received - 50_000_000 < t < received for t in moving)   # it was moving
-    # The first state after the e-stop arrived holds, and so does every later one ...
-    after = [(t, q) for t, q in states if t > received]
-    assert all(np.array_equal(q, after[0][1]) for _, q in after)
-    # ... and it came within one control period (+ one of timer jitter) of the e-stop's arrival;
-    # DDS delivered the e-stop in (received - pressed), on a loaded machine tens of ms.
-    assert after[0][0] - received <= 20_000_000, (after[0][0] - received) * 1e-6
-    assert 0 < received - pressed < 200_000_000
-    assert rig.send([0.4, 0.1, 0.25]) and rig.finished(rig.step).reason == 'emergency_stop'
-    rig.estop(protocol.emergency_stop(False))
-    time.sleep(0.2)
+    try:
+        status = rig.finished(step, 5)
+        assert (status.state, status.reason) == ('stopped', 'emergency_stop')
+        time.sleep(0.3)
+        states = rig.joints()
+        received = int(re.findall(r'emergency stop ACTIVE: halted at (\d+) ns',
+                                  rig.sim.output())[-1])
+        moving = [t for (t, q), (_, p) in zip(states[1:], states) if not np.array_equal(q, p)]
+        assert any(received - 50_000_000 < t < received for t in moving)   # it was moving
+        # The first state after the e-stop arrived holds, and so does every later one ...
+        after = [(t, q) for t, q in states if t > received]
+        assert all(np.array_equal(q, after[0][1]) for _, q in after)
+        # ... and it came within one control period (+ one of timer jitter) of the e-stop's
+        # arrival; DDS delivered it in (received - pressed), on a loaded machine tens of ms.
+        assert after[0][0] - received <= 20_000_000, (after[0][0] - received) * 1e-6
+        assert 0 < received - pressed < 200_000_000
+        assert rig.send([0.4, 0.1, 0.25]) and rig.finished(rig.step).reason == 'emergency_stop'
+    finally:                                # never leave the shared rig halted
+        rig.estop(protocol.emergency_stop(False))
+        time.sleep(0.2)
 
 
 def test_stale_joint_states_stop_the_motion(rig):

@@ -114,6 +114,7 @@ class MotionExecutor:
         self.q: np.ndarray | None = None            # (7,) latest joint positions
         self.qd: np.ndarray | None = None           # (7,)
         self.joints_at = -math.inf
+        self._last_tick: float | None = None
         self.drives: collections.deque = collections.deque(maxlen=500)   # (time, drive rad)
         self._handled: set[tuple[int, int]] = set()
         self.current: KeyframeCommand | None = None
@@ -181,11 +182,15 @@ class MotionExecutor:
     # -- monitor -----------------------------------------------------------------------------
     def tick(self, now: float) -> Outputs:
         c = self.config
+        # After the executor's own process stalled (a loaded machine), this tick runs before the
+        # joint states queued meanwhile are read: judging them stale now would blame the arm.
+        stalled = self._last_tick is not None and now - self._last_tick > c.stale_after_s / 2
+        self._last_tick = now
         if self.phase == 'idle':
             return Outputs()
         if self.estop:
             return self._stop('emergency_stop', 'emergency stop')
-        if now - self.joints_at > c.stale_after_s:
+        if now - self.joints_at > c.stale_after_s and not stalled:
             return self._stop('joint_states_stale', f'no joint state for '
                               f'{now - self.joints_at:.3f} s (> {c.stale_after_s} s)')
         if self.phase == 'moving':
