@@ -5,6 +5,7 @@ The model is the cpu config shrunk further (16^3 voxels, a few channels) so a st
 milliseconds; the dataset is in memory and draws its rays from the global RNG like the real one.
 """
 
+import datetime
 import os
 import socket
 
@@ -151,11 +152,12 @@ def _free_port():
         return sock.getsockname()[1]
 
 
-def _worker(rank, port, out):
+def _worker(rank, port, train_port, out):
     torch.set_num_threads(1)
     config = tiny_config(perturb=False)
+    # Both groups give up after 120 s: a lost peer fails the test instead of hanging CI.
     dist.init_process_group('gloo', init_method=f'tcp://127.0.0.1:{port}', rank=rank,
-                            world_size=2)
+                            world_size=2, timeout=datetime.timedelta(seconds=120))
     context = DistributedContext(rank=rank, world_size=2, local_rank=rank, device=CPU)
     torch.manual_seed(0)
     model = wrap_model(GNFactorPolicy(config), context)
@@ -166,7 +168,8 @@ def _worker(rank, port, out):
     grads = {n: p.grad.clone() for n, p in model.module.named_parameters()}
     dist.destroy_process_group()
     os.environ.update(RANK=str(rank), WORLD_SIZE='2', LOCAL_RANK=str(rank),
-                      MASTER_ADDR='127.0.0.1', MASTER_PORT=str(port + 1))
+                      MASTER_ADDR='127.0.0.1', MASTER_PORT=str(train_port),
+                      GNFACTOR_DIST_TIMEOUT_S='120')
     train(TrainConfig(model_config=config, out=out / 'ddp', steps=2, batch_size=4,
                       render_every=0), TinyDataset(config), progress=False)
     if rank == 0:
@@ -181,7 +184,11 @@ def test_two_gloo_processes_match_one_process(tmp_path):
     shards are the trainer's own (global position j -> rank j % 2).
     """
     config = tiny_config(perturb=False)
-    mp.spawn(_worker, args=(_free_port(), tmp_path), nprocs=2, join=True)
+    # Two separately chosen free ports: port + 1 may be one of gloo's own connections.
+    ports = {_free_port()}
+    while len(ports) < 2:
+        ports.add(_free_port())
+    mp.spawn(_worker, args=(*sorted(ports), tmp_path), nprocs=2, join=True)
     torch.manual_seed(0)
     policy = GNFactorPolicy(config)
     batch = random_batch(config, 4, CPU)

@@ -13,6 +13,7 @@ semantics; the test checks exactly that). Rank 0 alone writes logs and checkpoin
 
 from __future__ import annotations
 
+import datetime
 import logging
 import os
 from dataclasses import dataclass
@@ -70,7 +71,12 @@ def init_distributed(device: str | torch.device) -> DistributedContext:
         device = torch.device('cuda', local_rank)
         torch.cuda.set_device(device)
     if not dist.is_initialized():
-        dist.init_process_group(backend='nccl' if device.type == 'cuda' else 'gloo')
+        # A peer that never comes (a dead rank) fails the job after this many seconds instead
+        # of torch's 30 minutes: GNFACTOR_DIST_TIMEOUT_S (default 600).
+        timeout = datetime.timedelta(seconds=float(os.environ.get('GNFACTOR_DIST_TIMEOUT_S',
+                                                                  '600')))
+        dist.init_process_group(backend='nccl' if device.type == 'cuda' else 'gloo',
+                                timeout=timeout)
     logger.info('distributed training: rank %d of %d on %s', rank, world, device)
     return DistributedContext(rank=rank, world_size=world, local_rank=local_rank, device=device)
 
