@@ -27,9 +27,13 @@ from gnfactor_ros.suite.protocol import (EMERGENCY_STOP, GRIPPER_COMMAND, KEYFRA
                                          StepRequest, TRAJECTORY)
 
 
+EARLY_WAIT_S = 2.0        # how long a keyframe that came before any joint state is held
+
+
 class LinearMotionExecutorNode(SuiteNode):
     def __init__(self) -> None:
         super().__init__('linear_motion_executor', ExecutorConfig)
+        self._early: tuple[object, float] | None = None     # (keyframe, arrival) before states
         c = self.config
         try:
             planner = LinearMotionPlanner(load_motion_config(c.motion_config))
@@ -61,6 +65,12 @@ class LinearMotionExecutorNode(SuiteNode):
         return self.now_ns() * 1e-9
 
     def _on_keyframe(self, msg: object) -> None:
+        if self.logic.q is None and self._early is None:
+            # Discovery may connect the policy before the arm: hold the keyframe until the
+            # first joint state (up to EARLY_WAIT_S), then judge it as usual.
+            self._early = (msg, self._now())
+            return
+        self._early = None
         self.health.count('keyframes')
         start = time.perf_counter()
         out = self.logic.on_keyframe(msg, self._now())
@@ -76,6 +86,8 @@ class LinearMotionExecutorNode(SuiteNode):
 
     def _on_joint_state(self, msg: object) -> None:
         self.logic.on_joint_state(msg, self._now())
+        if self._early is not None:
+            self._on_keyframe(self._early[0])
         if self.episodes is not None and not self.episodes.ready:
             self._ask(self.episodes.on_joint_states(self.now_ns()))
 
@@ -83,6 +95,8 @@ class LinearMotionExecutorNode(SuiteNode):
         self._apply(self.logic.on_emergency_stop(bool(msg.data), self._now()))
 
     def _tick(self) -> None:
+        if self._early is not None and self._now() - self._early[1] > EARLY_WAIT_S:
+            self._on_keyframe(self._early[0])          # still no joint states: rejected
         self._apply(self.logic.tick(self._now()))
         self.health.fault = self.logic.fault(self._now())
         if self.episodes is not None:

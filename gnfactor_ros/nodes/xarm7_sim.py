@@ -133,7 +133,9 @@ class XArm7SimNode(SuiteNode):
         self.get_logger().info(f'all episodes done: success rate {results["success_rate"]}'
                                + (f', results in {self.config.results_path}'
                                   if self.config.results_path else ''))
-        self.request_exit(0)
+        # Linger a moment: the last /sim/episode and statuses must reach their subscribers
+        # before this publisher disappears (a launch ends when this node exits).
+        self.create_timer(1.5, lambda: self.request_exit(0))
 
     def _on_trajectory(self, msg: object) -> None:
         text = self.arm.on_trajectory(msg, self.now_ns())
