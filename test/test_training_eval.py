@@ -16,7 +16,8 @@ from gnfactor_ros.model.config import load_config
 from gnfactor_ros.model.policy import GNFactorPolicy
 from gnfactor_ros.paths import share_dir
 from gnfactor_ros.sim.cell import SimCell
-from gnfactor_ros.training.eval_report import EpisodeRecord, EvalResults, write_report
+from gnfactor_ros.training.eval_report import (EpisodeRecord, EvalResults, FORCED_CONTACT_M,
+                                               write_report)
 from gnfactor_ros.training.evaluate import (BagExpertPredictor, CheckpointPolicy,
                                             DoNothingPolicy, episode_seed, evaluate,
                                             offline_metrics, ScriptedExpertPolicy)
@@ -90,6 +91,31 @@ def test_refused_plans_are_wasted_steps(cell):
     assert all(reason for reason in record.refusal_reasons)
 
 
+class _ThroughTheCabinet(ScriptedExpertPolicy):
+    """open_drawer's expert, after first pushing the hand 15 cm into the cabinet at the handle."""
+
+    def reset(self, instruction):
+        super().reset(instruction)
+        grasp = self._keyframes[1]
+        into = self.cell.physics.data.body('cabinet').xmat.reshape(3, 3)[:, 0]
+        self._keyframes.insert(0, ContinuousAction(grasp.position + 0.15 * into,
+                                                   grasp.quaternion_xyzw, True, True))
+
+
+def test_a_success_through_an_object_is_a_forced_failure(cell):
+    honest = evaluate(ScriptedExpertPolicy, tasks=['open_drawer'], episodes_per_task=1,
+                      seeds=(0,), max_steps=6, progress=False, cell=cell).records[0]
+    assert honest.success and not honest.forced
+    assert 0.0 < honest.penetration_mm < 1000 * FORCED_CONTACT_M / 2      # fingers on the handle
+    forced = evaluate(_ThroughTheCabinet, tasks=['open_drawer'], episodes_per_task=1,
+                      seeds=(0,), max_steps=6, progress=False, cell=cell).records[0]
+    # The kinematic arm would drag the drawer open from there; the episode ends at that step.
+    assert forced.forced and not forced.success and forced.steps == 1
+    assert forced.penetration_mm > 1000 * FORCED_CONTACT_M
+    row = {r.task: r for r in EvalResults((honest, forced)).summary()}['open_drawer']
+    assert row.forced == 1 and row.mean == 0.5
+
+
 def test_untrained_checkpoint_policy_runs_episodes_end_to_end(cell, untrained):
     results = evaluate(lambda _: untrained, tasks=['push_button'], episodes_per_task=2,
                        seeds=(0,), max_steps=2, progress=False, cell=cell)
@@ -114,6 +140,7 @@ def test_report_files(tmp_path, expert_results):
     text = paths['md'].read_text()
     assert '| task | train | distractor |' in text
     assert '| push_button | 100.0 ± 0.0 | 100.0 ± 0.0 |' in text
+    assert '| refusals | forced |' in text and '| train | all | 4 | 100 | ' in text
     png = paths['png'].read_bytes()
     assert png[:8] == b'\x89PNG\r\n\x1a\n' and len(png) > 10_000
     data = yaml.safe_load(paths['yaml'].read_text())

@@ -9,25 +9,78 @@ from pathlib import Path
 
 import torch
 
+from gnfactor_ros.bench.learning import LearningBenchConfig, POLICIES, run_learning_bench
 from gnfactor_ros.bench.suite import BenchSettings, CASES, run_suite
 from gnfactor_ros.bench.timing import markdown_table
 
-HELP = 'benchmark voxelizer, attention, policy forward and training step (markdown table)'
+HELP = ('benchmark voxelizer, attention, policy forward, training step, the node suite '
+        '(markdown table); `bench learning`: GNFactor vs PerAct trained and evaluated alike')
+LEARNING = 'learning'
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('groups', nargs='*', metavar='GROUP',
-                        help=f'run only these groups (default: all of {", ".join(CASES)})')
+                        help=f'run only these groups (default: all of {", ".join(CASES)}); '
+                             f'or `{LEARNING}` alone: the learning comparison (flags below)')
     parser.add_argument('--configs', nargs='+', default=['paper', 'cpu'],
                         help='model configs for the policy and training rows')
     parser.add_argument('--repeats', type=int, default=5, help='timed repeats per case')
     parser.add_argument('--quick', action='store_true',
                         help='tiny sizes and 1 repeat: checks the suite runs, numbers mean little')
     parser.add_argument('--device', default='cuda' if torch.cuda.is_available() else 'cpu')
-    parser.add_argument('--out', type=Path, help='also write the table to this markdown file')
+    parser.add_argument('--out', type=Path,
+                        help='speed: also write the table to this markdown file; learning: the '
+                             'run folder (default out/bench_learning)')
+    learning = parser.add_argument_group(
+        f'{LEARNING}', 'train GNFactor and PerAct on the same demos with the same budget, '
+        'evaluate both closed loop and offline, print the side-by-side table; every stage '
+        'resumes. Defaults fit a 2-core CPU in about 2 hours; scale by flag on a GPU (e.g. '
+        '--config paper --steps 100000 --episodes 25)')
+    defaults = LearningBenchConfig()
+    learning.add_argument('--bags', type=Path, default=defaults.bags, help='demo bags folder')
+    learning.add_argument('--config', default=defaults.model_config, help='model config')
+    learning.add_argument('--tasks', nargs='+', default=[], help='tasks (default: all)')
+    learning.add_argument('--steps', type=int, default=defaults.steps, help='training steps each')
+    learning.add_argument('--batch-size', type=int, help='global batch (default: optim)')
+    learning.add_argument('--episodes', type=int, default=defaults.episodes,
+                          help='closed-loop episodes per task and seed')
+    learning.add_argument('--seeds', type=int, nargs='+', default=list(defaults.seeds),
+                          help='evaluation seeds')
+    learning.add_argument('--variants', nargs='+', default=list(defaults.variants),
+                          help='scene variants to evaluate')
+    learning.add_argument('--max-steps', type=int, default=defaults.max_steps,
+                          help='keyframe steps per episode')
+    learning.add_argument('--heldout-per-task', type=int, default=defaults.heldout_per_task,
+                          help='held-out demo bags per task for the offline metrics')
+    learning.add_argument('--only', nargs='+', choices=POLICIES, default=list(POLICIES),
+                          help='run only these policies (one per machine on a shared --out); '
+                               'the table comes from the run that finds both done')
+    learning.add_argument('--no-progress', action='store_true', help='no progress bars')
+
+
+def run_learning(args: argparse.Namespace) -> int:
+    config = LearningBenchConfig(
+        bags=args.bags, out=args.out or LearningBenchConfig.out, model_config=args.config,
+        tasks=tuple(args.tasks),
+        steps=args.steps, batch_size=args.batch_size, episodes=args.episodes,
+        seeds=tuple(args.seeds), variants=tuple(args.variants), max_steps=args.max_steps,
+        heldout_per_task=args.heldout_per_task, device=args.device,
+        progress=not args.no_progress)
+    result = run_learning_bench(config, tuple(args.only))
+    if result is None:
+        print(f'trained and evaluated {args.only}; the table needs both policies: run again '
+              f'without --only on {config.out}')
+        return 0
+    print(result.table)
+    print('wrote ' + ', '.join(str(p) for p in result.paths.values()))
+    return 0
 
 
 def run(args: argparse.Namespace) -> int:
+    if LEARNING in args.groups:
+        if args.groups != [LEARNING]:
+            raise ValueError(f'groups {args.groups}: `{LEARNING}` runs alone')
+        return run_learning(args)
     if args.repeats < 1:
         raise ValueError(f'--repeats {args.repeats}: expected >= 1')
     unknown = sorted(set(args.groups) - set(CASES))

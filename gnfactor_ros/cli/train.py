@@ -8,7 +8,6 @@ Multi-GPU: launch the same command through torchrun, one process per GPU; the gl
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 
 import torch
@@ -50,49 +49,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from gnfactor_ros.model.config import load_config
-    from gnfactor_ros.training import distributed
-    from gnfactor_ros.training.augment import AugmentConfig, augment_sample
-    from gnfactor_ros.training.dataset import build_dataset, DatasetConfig, TrainingDataset
-    from gnfactor_ros.training.trainer import train, TrainConfig
+    from gnfactor_ros.training.dataset import DatasetConfig
+    from gnfactor_ros.training.pipeline import train_from_bags
+    from gnfactor_ros.training.trainer import TrainConfig
 
-    model = load_config(args.config)
     config = TrainConfig(
-        model_config=model, out=args.out, steps=args.steps, batch_size=args.batch_size,
-        checkpoint_every=args.checkpoint_every, log_every=args.log_every,
-        render_every=args.render_every, seed=args.seed, device=args.device,
-        baseline=args.baseline or '', num_rays=args.rays, augment=not args.no_augment)
-    context = distributed.init_distributed(args.device)
+        model_config=load_config(args.config), out=args.out, steps=args.steps,
+        batch_size=args.batch_size, checkpoint_every=args.checkpoint_every,
+        log_every=args.log_every, render_every=args.render_every, seed=args.seed,
+        device=args.device, baseline=args.baseline or '', num_rays=args.rays,
+        augment=not args.no_augment)
     dataset_config = DatasetConfig(model_config=str(args.config), teacher=args.teacher,
                                    teacher_model=args.teacher_model)
-    cache_dir = args.cache or args.out / 'cache'
-    progress = not args.no_progress and context.is_main
-    # Rank 0 builds the cache; the others then find it complete and reuse it (no races).
-    if context.is_main:
-        cache = build_dataset(args.bags, cache_dir, dataset_config, progress=progress)
-    distributed.barrier(context)
-    if not context.is_main:
-        cache = build_dataset(args.bags, cache_dir, dataset_config, progress=False)
-    device = context.device if context.device.type == 'cuda' else torch.device('cpu')
-    policy_model = config.policy_config          # no rays for the baseline
-
-    def shift(sample, rng):  # noqa: ANN001, ANN202 - the dataset's Augment callable
-        return augment_sample(sample, rng, AugmentConfig(), model.scene)
-
-    augment = shift if config.augment else None
-    dataset = TrainingDataset(cache, policy_model, augment=augment, num_rays=config.num_rays,
-                              seed=config.seed, device=device)
-    render_dataset = TrainingDataset(cache, policy_model, augment=None,
-                                     num_rays=config.num_rays, seed=config.seed, device=device,
-                                     language=dataset.language)
-    result = train(config, dataset, resume=not args.fresh, render_dataset=render_dataset,
-                   progress=progress)
-    if context.is_main or not os.environ.get('RANK'):
-        print(f'trained {config.baseline or "gnfactor"} ({model.name}) to step {result.step} on '
-              f'{len(dataset)} samples (cache {cache_dir}, manifest {cache.manifest_hash[:12]})')
-        print(f'checkpoint: {result.checkpoint}')
-        print(f'log:        {result.csv}')
-        print(f'curves:     {result.curves}')
-        if result.renders:
-            print(f'renders:    {result.renders[-1].parent} ({len(result.renders)} PNGs, last '
-                  f'PSNR {result.logs.get("render_psnr", float("nan")):.2f} dB)')
+    train_from_bags(config, args.bags, args.cache or args.out / 'cache', dataset_config,
+                    resume=not args.fresh, progress=not args.no_progress)
     return 0

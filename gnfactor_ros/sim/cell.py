@@ -65,6 +65,7 @@ class StepResult:
     message: str
     collided: bool                        # arm touched something while collisions mattered
     success: bool
+    penetration_m: float = 0.0            # deepest arm contact during the step (0: none)
 
 
 class SimCell:
@@ -153,6 +154,7 @@ class SimCell:
                               False, self.success())
         guarded = not bool(keyframe.ignore_collision)
         before = physics.contacts_while_guarded
+        physics.deepest_arm_penetration_m = 0.0
         arrays = result.plan.arrays()
         if len(arrays.times) > 1:
             physics.follow(arrays, guarded)
@@ -174,7 +176,8 @@ class SimCell:
         physics.rest()
         self.steps += 1
         return StepResult(self.observe(), True, '', result.message,
-                          physics.contacts_while_guarded > before, self.success())
+                          physics.contacts_while_guarded > before, self.success(),
+                          physics.deepest_arm_penetration_m)
 
     def idle(self, seconds: float) -> Observation:
         """Let time pass with the arm holding still (a do-nothing step)."""

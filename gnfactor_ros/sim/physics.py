@@ -69,6 +69,7 @@ class CellPhysics:
         self._write_arm()
         mujoco.mj_forward(self.model, self.data)
         self.contacts_while_guarded = 0
+        self.deepest_arm_penetration_m = 0.0
 
     @property
     def time(self) -> float:
@@ -111,10 +112,16 @@ class CellPhysics:
         mujoco.mj_step(self.model, self.data)
         self.steps += 1
         self.step_hook()
-        if guarded and self.data.ncon:
-            pairs = self.data.contact.geom[:self.data.ncon]
-            if np.isin(pairs, self._arm_geoms).any():
-                self.contacts_while_guarded += 1
+        if self.data.ncon:
+            count = self.data.ncon
+            geoms = self.data.contact.geom[:count]                          # (ncon, 2)
+            arm = np.isin(geoms, self._arm_geoms).any(axis=1)               # (ncon,)
+            if arm.any():
+                self.contacts_while_guarded += int(guarded)
+                # The arm is kinematic and infinitely strong: a deep contact is the arm pushed
+                # through something a real arm would have stopped at (or been stopped by).
+                deepest = float(-self.data.contact.dist[:count][arm].min())
+                self.deepest_arm_penetration_m = max(self.deepest_arm_penetration_m, deepest)
         if self.steps % self.state_every == 0:
             self._write_arm()          # report the commanded state, not the integrator's
             for listener in self.listeners:

@@ -16,6 +16,11 @@ import numpy as np
 import yaml
 
 ALL = 'all'
+# The simulated arm is kinematic and infinitely strong, so a keyframe inside a cabinet drives the
+# hand through it (and can drag a drawer open from inside). A real arm stops at the surface. An
+# episode whose arm went deeper than this into anything fails, whatever the task check says. The
+# scripted experts' deepest contact is 5.4 mm (fingers squeezing a grasped handle or block).
+FORCED_CONTACT_M = 0.02
 
 
 @dataclass(frozen=True)
@@ -31,6 +36,8 @@ class EpisodeRecord:
     steps: int                            # keyframe steps used (max_steps when it failed)
     refusals: int                         # refused plans (wasted steps)
     refusal_reasons: tuple[str, ...] = ()
+    penetration_mm: float = 0.0           # deepest arm contact over the episode
+    forced: bool = False                  # ended (failed) by a contact through an object
 
 
 @dataclass(frozen=True)
@@ -45,6 +52,7 @@ class SuccessRow:
     std: float
     steps_mean: float
     refusals: int
+    forced: int = 0                       # episodes ended by a contact through an object
 
 
 @dataclass(frozen=True)
@@ -75,8 +83,16 @@ class EvalResults:
             rows.append(SuccessRow(variant, ALL, len(mine), per_seed, float(values.mean()),
                                    float(values.std()),
                                    float(np.mean([r.steps for r in mine])),
-                                   sum(r.refusals for r in mine)))
+                                   sum(r.refusals for r in mine),
+                                   sum(r.forced for r in mine)))
         return rows
+
+    @classmethod
+    def from_dict(cls, data: dict) -> 'EvalResults':
+        """The inverse of to_dict (results.json / results.yaml as write_report wrote them)."""
+        records = tuple(EpisodeRecord(**dict(r, refusal_reasons=tuple(r['refusal_reasons'])))
+                        for r in data['episodes'])
+        return cls(records, max_steps=int(data['max_steps']))
 
     def to_dict(self) -> dict:
         return {'max_steps': self.max_steps,
@@ -92,7 +108,7 @@ def _row(variant: str, task: str, records: list[EpisodeRecord], seeds: list[int]
     return SuccessRow(variant, task, len(records), per_seed, float(values.mean()),
                       float(values.std()),
                       float(np.mean([r.steps for r in records])) if records else 0.0,
-                      sum(r.refusals for r in records))
+                      sum(r.refusals for r in records), sum(r.forced for r in records))
 
 
 def markdown(results: EvalResults, *, title: str = 'Closed-loop evaluation',
@@ -111,12 +127,15 @@ def markdown(results: EvalResults, *, title: str = 'Closed-loop evaluation',
         values = [cell.get((v, task)) for v in variants]
         lines.append(f'| {task} | ' + ' | '.join(
             f'{100 * r.mean:.1f} ± {100 * r.std:.1f}' if r else '-' for r in values) + ' |')
-    lines += ['', '| variant | task | episodes | success per seed (%) | mean steps | refusals |',
-              '|---|---|---:|---|---:|---:|']
+    lines += ['', 'Refusals: keyframes the planner refused (wasted steps). Forced: episodes '
+              f'ended as failures when the arm went more than {1000 * FORCED_CONTACT_M:.0f} mm '
+              'into something (the simulated arm cannot be stopped; a real one would be).', '',
+              '| variant | task | episodes | success per seed (%) | mean steps | refusals '
+              '| forced |', '|---|---|---:|---|---:|---:|---:|']
     for r in rows:
         per_seed = ', '.join(f'{100 * v:.0f}' for v in r.per_seed.values())
         lines.append(f'| {r.variant} | {r.task} | {r.episodes} | {per_seed} | '
-                     f'{r.steps_mean:.1f} | {r.refusals} |')
+                     f'{r.steps_mean:.1f} | {r.refusals} | {r.forced} |')
     if offline:
         lines += ['', '## Offline keyframe metrics (held-out bags)', '',
                   '| task | steps | translation error median (cm) | rotation accuracy (5° bins) '

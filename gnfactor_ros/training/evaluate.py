@@ -30,7 +30,7 @@ from gnfactor_ros.model.batch import PolicyObservation
 from gnfactor_ros.model.policy import GNFactorPolicy
 from gnfactor_ros.sim.cell import Observation, SimCell
 from gnfactor_ros.sim.tasks import task_class
-from gnfactor_ros.training.eval_report import EpisodeRecord, EvalResults
+from gnfactor_ros.training.eval_report import EpisodeRecord, EvalResults, FORCED_CONTACT_M
 
 LOG = logging.getLogger(__name__)
 EVAL_SEED_BASE = 100_000
@@ -170,12 +170,29 @@ class CheckpointPolicy:
             tuple(float(f) for f in observation.finger_positions), step))
 
 
+@dataclass(frozen=True)
+class EpisodeOutcome:
+    """One closed-loop episode as the loop saw it."""
+
+    success: bool                         # the task check held and the arm never went through
+    steps: int                            # keyframe steps used (max_steps when it failed)
+    refusals: tuple[str, ...]             # the planner's reasons, one per wasted step
+    penetration_m: float                  # deepest arm contact over the episode
+    forced: bool                          # ended by a contact deeper than FORCED_CONTACT_M
+
+
 def run_episode(cell: SimCell, policy: EvalPolicy, task: str, variation: int, seed: int,
-                variant: str, max_steps: int) -> tuple[bool, int, list[str]]:
-    """(success, steps used, refusal reasons) of one closed-loop episode."""
+                variant: str, max_steps: int) -> EpisodeOutcome:
+    """Reset, then one keyframe per step until the task succeeds or max_steps are used.
+
+    A contact deeper than FORCED_CONTACT_M ends the episode as a failure, as a real arm's
+    collision detection would stop it: any success from there on would be the kinematic arm's,
+    not the policy's.
+    """
     observation = cell.reset(task, variation, seed, variant)
     policy.reset(observation.instruction)
     refusals: list[str] = []
+    deepest = 0.0
     for step in range(max_steps):
         action = policy.act(observation, step)
         if action is None:
@@ -183,11 +200,14 @@ def run_episode(cell: SimCell, policy: EvalPolicy, task: str, variation: int, se
         else:
             result = cell.execute(action)
             observation = result.observation
+            deepest = max(deepest, result.penetration_m)
             if not result.executed:
                 refusals.append(result.refusal)
+        if deepest > FORCED_CONTACT_M:
+            return EpisodeOutcome(False, step + 1, tuple(refusals), deepest, True)
         if cell.success():
-            return True, step + 1, refusals
-    return False, max_steps, refusals
+            return EpisodeOutcome(True, step + 1, tuple(refusals), deepest, False)
+    return EpisodeOutcome(False, max_steps, tuple(refusals), deepest, False)
 
 
 def evaluate(policy_factory: Callable[[SimCell], EvalPolicy], *, tasks: Sequence[str],
@@ -219,11 +239,12 @@ def evaluate(policy_factory: Callable[[SimCell], EvalPolicy], *, tasks: Sequence
                 for task in tasks:
                     for episode in range(episodes_per_task):
                         variation, layout = episode % counts[task], episode_seed(seed, episode)
-                        success, steps, refusals = run_episode(
-                            cell, policy, task, variation, layout, variant, max_steps)
-                        records.append(EpisodeRecord(task, variation, variant, seed, layout,
-                                                     success, steps, len(refusals),
-                                                     tuple(refusals)))
+                        outcome = run_episode(cell, policy, task, variation, layout, variant,
+                                              max_steps)
+                        records.append(EpisodeRecord(
+                            task, variation, variant, seed, layout, outcome.success,
+                            outcome.steps, len(outcome.refusals), outcome.refusals,
+                            round(1000 * outcome.penetration_m, 2), outcome.forced))
                         bar.update()
                         bar.set_postfix(success=f'{np.mean([r.success for r in records]):.2f}')
         bar.close()

@@ -35,6 +35,8 @@ class CsvLog:
             with self.path.open(newline='') as handle:
                 for row in csv.DictReader(handle):
                     values = {k: float(v) for k, v in row.items() if v not in ('', None)}
+                    if 'step' in values:
+                        values['step'] = int(values['step'])      # rewritten as it was logged
                     if values.get('step', math.inf) <= resume_step:
                         self._remember(values)
         self._rewrite()

@@ -1,0 +1,273 @@
+"""`gnfactor bench learning`: GNFactor vs the PerAct baseline, same demos, same budget, one table.
+
+Both policies train from the same bags and dataset cache with the same steps, batch and seed
+(`--baseline peract` is the same network with the neural field off), then both are evaluated
+closed loop on the simulated cell on the same episodes, and offline on held-out demo bags
+recorded from layout seeds the training bags do not use. The table puts them side by side with
+the GNFactor / PerAct ratio next to the paper's (RLBench, 10 tasks: 31.7% vs 20.4%, 1.55x).
+
+Every stage resumes: a finished training run reloads to a no-op, so an interrupted bench picks
+up where it stopped when the same command runs again.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import fcntl
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from gnfactor_ros.training.eval_report import ALL, EvalResults, write_report
+
+PAPER_RLBENCH = {'peract': 20.4, 'gnfactor': 31.7}        # multi-task success (%), Table 1
+POLICIES = ('gnfactor', 'peract')
+HELDOUT_FIRST_SEED = 50_000          # held-out demo layouts (training: 0.., evaluation: 100000..)
+
+
+@dataclass(frozen=True)
+class LearningBenchConfig:
+    """The whole comparison. The defaults fit a 2-core CPU in about 2 hours (cpu config)."""
+
+    bags: Path = Path('bags')
+    out: Path = Path('out/bench_learning')
+    model_config: str = 'cpu'
+    tasks: tuple[str, ...] = ()            # () = every task of the simulated cell
+    steps: int = 3000
+    batch_size: int | None = None          # None: the model config's optim.batch_size
+    episodes: int = 10                     # closed-loop episodes per task and seed
+    seeds: tuple[int, ...] = (0, 1, 2)
+    variants: tuple[str, ...] = ('train',)
+    max_steps: int = 10                    # keyframe steps per episode (demos use 4-8)
+    heldout_per_task: int = 1              # held-out demo bags per task (offline metrics)
+    device: str = 'cpu'
+    seed: int = 0
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, 'bags', Path(self.bags))
+        object.__setattr__(self, 'out', Path(self.out))
+        object.__setattr__(self, 'seeds', tuple(self.seeds))
+        object.__setattr__(self, 'variants', tuple(self.variants))
+        from gnfactor_ros.sim.tasks import TASKS, VARIANTS
+        object.__setattr__(self, 'tasks', tuple(self.tasks) or tuple(TASKS))
+        unknown = sorted(set(self.tasks) - set(TASKS)) + sorted(set(self.variants) - set(VARIANTS))
+        if unknown:
+            raise ValueError(f'learning bench tasks/variants {unknown}: expected tasks from '
+                             f'{list(TASKS)} and variants from {list(VARIANTS)}')
+        for name in ('steps', 'episodes', 'max_steps'):
+            if getattr(self, name) < 1:
+                raise ValueError(f'learning bench {name}={getattr(self, name)}: expected >= 1')
+        if self.heldout_per_task < 0 or not self.seeds or not self.variants:
+            raise ValueError(f'learning bench heldout_per_task={self.heldout_per_task}, '
+                             f'seeds={self.seeds}, variants={self.variants}: expected >= 0 '
+                             'held-out bags and at least one seed and variant')
+
+
+@dataclass(frozen=True)
+class PolicyOutcome:
+    """One trained policy's numbers."""
+
+    name: str                              # 'gnfactor' | 'peract'
+    checkpoint: Path
+    train_seconds: float
+    final_logs: dict[str, float]
+    results: EvalResults
+    offline: dict | None
+
+
+@dataclass(frozen=True)
+class LearningBenchResult:
+    outcomes: dict[str, PolicyOutcome]
+    table: str                             # the markdown comparison
+    paths: dict[str, Path]
+
+
+def record_heldout_bags(config: LearningBenchConfig) -> list[Path]:
+    """One folder of held-out expert demos per task (recorded once, then reused)."""
+    from gnfactor_ros.sim.cell import SimCell
+    from gnfactor_ros.sim.demos import record_demos
+    if config.heldout_per_task == 0:
+        return []
+    folder = config.out / 'heldout_bags'
+    folder.mkdir(parents=True, exist_ok=True)
+    done = folder / 'done.json'
+    wanted = {'per_task': config.heldout_per_task, 'tasks': list(config.tasks)}
+    with open(folder / '.lock', 'w') as lock:       # two `--only` runs on one OUT: one records
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (done.is_file() and json.loads(done.read_text()) == wanted):
+            cell = SimCell(render='none')
+            try:
+                for task in config.tasks:
+                    record_demos(task, config.heldout_per_task, folder,
+                                 first_seed=HELDOUT_FIRST_SEED, progress=config.progress,
+                                 cell=cell)
+            finally:
+                cell.close()
+            done.write_text(json.dumps(wanted))
+    return sorted(p for p in folder.iterdir() if p.is_dir())
+
+
+def train_policy(config: LearningBenchConfig, name: str):
+    """Train (or resume to the end) one of the two policies; returns its TrainResult."""
+    from gnfactor_ros.model.config import load_config
+    from gnfactor_ros.training.dataset import DatasetConfig
+    from gnfactor_ros.training.pipeline import train_from_bags
+    from gnfactor_ros.training.trainer import TrainConfig
+    train_config = TrainConfig(
+        model_config=load_config(config.model_config), out=config.out / name,
+        steps=config.steps, batch_size=config.batch_size, seed=config.seed,
+        device=config.device, baseline='' if name == 'gnfactor' else name,
+        checkpoint_every=max(1, min(500, config.steps)),
+        render_every=max(1, min(500, config.steps)))
+    return train_from_bags(train_config, config.bags, config.out / 'cache',
+                           DatasetConfig(model_config=config.model_config),
+                           progress=config.progress)
+
+
+def evaluate_policy(config: LearningBenchConfig, name: str, checkpoint: Path,
+                    heldout: list[Path]) -> tuple[EvalResults, dict | None]:
+    """Closed loop + offline, or the saved results of the same checkpoint and settings."""
+    from gnfactor_ros.model.checkpoint import read_checkpoint
+    from gnfactor_ros.training.evaluate import CheckpointPolicy, evaluate, offline_metrics
+    settings = {'checkpoint_step': int(read_checkpoint(checkpoint)['step']),
+                'tasks': list(config.tasks), 'episodes': config.episodes,
+                'seeds': list(config.seeds), 'variants': list(config.variants),
+                'max_steps': config.max_steps,
+                'heldout': [p.name for p in heldout]}
+    saved = config.out / name / 'eval' / 'results.json'
+    if saved.is_file():
+        data = json.loads(saved.read_text())
+        if data.get('bench_settings') == settings:
+            print(f'{name}: reusing the evaluation in {saved.parent}')
+            return EvalResults.from_dict(data), data.get('offline')
+    policy = CheckpointPolicy(checkpoint, config.device)
+    results = evaluate(lambda cell: policy, tasks=list(config.tasks),
+                       episodes_per_task=config.episodes, seeds=config.seeds,
+                       variants=config.variants, max_steps=config.max_steps,
+                       progress=config.progress)
+    offline = offline_metrics(policy, heldout, progress=config.progress) if heldout else None
+    write_report(results, saved.parent, title=f'Closed-loop evaluation: {name}',
+                 offline=offline, extra={'policy': policy.described, 'bench_settings': settings})
+    return results, offline
+
+
+def run_learning_bench(config: LearningBenchConfig,
+                       only: tuple[str, ...] = POLICIES) -> LearningBenchResult | None:
+    """Train both, evaluate both, write OUT/results.md, results.json and comparison.png.
+
+    only: run just these policies (e.g. one per GPU or machine on a shared OUT); the table is
+    written by the run that finds both trained and evaluated (a last run without `only` does).
+    Returns None when the table could not be written yet.
+    """
+    unknown = sorted(set(only) - set(POLICIES))
+    if unknown or not only:
+        raise ValueError(f'learning bench only={list(only)}: expected some of {list(POLICIES)}')
+    config.out.mkdir(parents=True, exist_ok=True)
+    heldout = record_heldout_bags(config)
+    outcomes = {}
+    for name in POLICIES:
+        if name not in only:
+            continue
+        began = time.monotonic()
+        trained = train_policy(config, name)
+        seconds = float(trained.logs.get('seconds', time.monotonic() - began))
+        results, offline = evaluate_policy(config, name, trained.checkpoint, heldout)
+        outcomes[name] = PolicyOutcome(name, trained.checkpoint, seconds, dict(trained.logs),
+                                       results, offline)
+    if set(outcomes) != set(POLICIES):
+        return None
+    table = comparison_markdown(config, outcomes)
+    paths = {'md': config.out / 'results.md', 'json': config.out / 'results.json',
+             'png': config.out / 'comparison.png'}
+    paths['md'].write_text(table)
+    paths['json'].write_text(json.dumps(_to_json(config, outcomes), indent=1))
+    plot_comparison(outcomes, paths['png'])
+    return LearningBenchResult(outcomes, table, paths)
+
+
+def _success(outcome: PolicyOutcome, variant: str) -> dict[str, tuple[float, float]]:
+    return {r.task: (100 * r.mean, 100 * r.std) for r in outcome.results.summary()
+            if r.variant == variant}
+
+
+def ratio_text(gnfactor: float, peract: float) -> str:
+    """GNFactor / PerAct success, or why there is no ratio (PerAct at 0%)."""
+    if peract > 0:
+        return f'{gnfactor / peract:.2f}x'
+    return 'n/a (PerAct 0%)' if gnfactor > 0 else 'n/a (both 0%)'
+
+
+def comparison_markdown(config: LearningBenchConfig, outcomes: dict[str, PolicyOutcome]) -> str:
+    gn, pa = outcomes['gnfactor'], outcomes['peract']
+    lines = ['# GNFactor vs PerAct on the simulated xArm7 cell', '',
+             f'Same demos ({config.bags}), same budget: {config.steps} training steps each '
+             f'(config `{config.model_config}`, seed {config.seed}); closed loop on the same '
+             f'{config.episodes} episodes per task and seed, seeds {list(config.seeds)}, at most '
+             f'{config.max_steps} keyframe steps. Success rate (%), mean ± std over seeds.', '']
+    for variant in config.variants:
+        a, b = _success(gn, variant), _success(pa, variant)
+        lines += [f'## Variant `{variant}`', '',
+                  '| task | PerAct | GNFactor | GNFactor / PerAct |', '|---|---:|---:|---:|']
+        for task in [t for t in a if t != ALL] + [ALL]:
+            label = f'**{task}**' if task == ALL else task
+            lines.append(f'| {label} | {b[task][0]:.1f} ± {b[task][1]:.1f} | '
+                         f'{a[task][0]:.1f} ± {a[task][1]:.1f} | '
+                         f'{ratio_text(a[task][0], b[task][0])} |')
+        lines.append('')
+    paper = PAPER_RLBENCH
+    lines += [f'Paper reference (RLBench, 10 tasks, 20 demos each, 100k steps on GPUs): PerAct '
+              f'{paper["peract"]}%, GNFactor {paper["gnfactor"]}%, '
+              f'{ratio_text(paper["gnfactor"], paper["peract"])}.', '',
+              '## Training and offline keyframe metrics (held-out demo bags)', '',
+              '| policy | training time | final action loss | translation error median (cm) '
+              '| rotation accuracy | gripper accuracy | forced-contact episodes |',
+              '|---|---:|---:|---:|---:|---:|---:|']
+    for outcome in (pa, gn):
+        off = (outcome.offline or {}).get('all', {})
+        forced = sum(r.forced for r in outcome.results.records)
+        lines.append(
+            f'| {outcome.name} | {outcome.train_seconds / 60:.1f} min | '
+            f'{outcome.final_logs.get("loss_action", float("nan")):.2f} | '
+            f'{off.get("translation_cm_median", "-")} | '
+            + (f'{100 * off["rotation_accuracy"]:.1f}% | {100 * off["gripper_accuracy"]:.1f}%'
+               if off.get('answered') else '- | -') + f' | {forced} |')
+    return '\n'.join(lines) + '\n'
+
+
+def plot_comparison(outcomes: dict[str, PolicyOutcome], path: Path) -> Path:
+    """Grouped bars per task: PerAct next to GNFactor, std over seeds as error bars (train)."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    variant = outcomes['gnfactor'].results.variants()[0]
+    rows = {name: _success(o, variant) for name, o in outcomes.items()}
+    tasks = [t for t in rows['gnfactor'] if t != ALL] + [ALL]
+    x = np.arange(len(tasks))
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * len(tasks)), 4.0))
+    for offset, name, colour in ((-0.2, 'peract', '#8c8c8c'), (0.2, 'gnfactor', '#1f77b4')):
+        ax.bar(x + offset, [rows[name][t][0] for t in tasks], 0.4,
+               yerr=[rows[name][t][1] for t in tasks], capsize=3, label=name, color=colour)
+    ax.set_xticks(x, tasks, rotation=20, ha='right')
+    ax.set_ylim(0, 105)
+    ax.set_ylabel('success (%)')
+    ax.set_title(f'GNFactor vs PerAct, same demos and budget ({variant} variant)')
+    ax.legend()
+    ax.grid(axis='y', alpha=0.3)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def _to_json(config: LearningBenchConfig, outcomes: dict[str, PolicyOutcome]) -> dict:
+    settings = {k: (str(v) if isinstance(v, Path) else v)
+                for k, v in dataclasses.asdict(config).items()}
+    return {'config': settings, 'paper_rlbench': PAPER_RLBENCH,
+            'policies': {name: {'checkpoint': str(o.checkpoint), 'train_seconds': o.train_seconds,
+                                'final_logs': o.final_logs, 'offline': o.offline,
+                                **o.results.to_dict()} for name, o in outcomes.items()}}

@@ -1,0 +1,87 @@
+"""gnfactor bench learning: both policies trained alike, evaluated on the same episodes, resumable."""
+
+import json
+import shutil
+
+import pytest
+
+from gnfactor_ros.bench.learning import (comparison_markdown, LearningBenchConfig, ratio_text,
+                                         run_learning_bench)
+from gnfactor_ros.cli.main import main
+from gnfactor_ros.paths import share_dir
+from gnfactor_ros.training.eval_report import EvalResults
+
+BAGS = ('push_button_v00_s0000', 'push_button_v01_s0001')
+
+
+@pytest.fixture(scope='module')
+def bench(tmp_path_factory):
+    """A tiny comparison on two push_button bags, run as a user would: one policy at a time."""
+    root = tmp_path_factory.mktemp('learning')
+    bags = root / 'bags'
+    for name in BAGS:
+        shutil.copytree(share_dir('bags') / name, bags / name)
+    config = LearningBenchConfig(bags=bags, out=root / 'run', tasks=('push_button',), steps=3,
+                                 episodes=2, seeds=(0,), max_steps=2, progress=False)
+    partial = run_learning_bench(config, only=('peract',))
+    peract_eval = config.out / 'peract' / 'eval' / 'results.json'
+    first_eval = peract_eval.stat().st_mtime_ns
+    result = run_learning_bench(config)
+    return config, partial, result, first_eval, peract_eval
+
+
+def test_one_policy_alone_writes_no_table(bench):
+    config, partial, result, *_ = bench
+    assert partial is None
+    assert result is not None and result.paths['md'].is_file()
+
+
+def test_both_trained_alike_and_evaluated_on_the_same_episodes(bench):
+    config, _, result, *_ = bench
+    gn, pa = result.outcomes['gnfactor'], result.outcomes['peract']
+    logs = {name: (config.out / name / 'train_log.csv').read_text().splitlines()
+            for name in ('gnfactor', 'peract')}
+    assert logs['gnfactor'][-1].startswith('3,') and logs['peract'][-1].startswith('3,')
+    assert 'psnr' in logs['gnfactor'][0] and 'psnr' not in logs['peract'][0]   # field off
+    episodes = [[(r.task, r.variation, r.episode_seed) for r in o.results.records]
+                for o in (gn, pa)]
+    assert episodes[0] == episodes[1] and len(episodes[0]) == 2
+    # Held-out bags: recorded from layouts the training bags and the evaluation do not use.
+    heldout = sorted(p.name for p in (config.out / 'heldout_bags').iterdir() if p.is_dir())
+    assert len(heldout) == 1 and heldout[0].endswith('_s50000')
+    assert gn.offline['all']['answered'] == pa.offline['all']['answered'] > 0
+
+
+def test_the_second_run_reuses_the_finished_stages(bench):
+    config, _, result, first_eval, peract_eval = bench
+    assert peract_eval.stat().st_mtime_ns == first_eval     # not evaluated again
+    saved = EvalResults.from_dict(json.loads(peract_eval.read_text()))
+    assert saved == result.outcomes['peract'].results
+
+
+def test_table_puts_both_side_by_side_with_the_paper_reference(bench):
+    config, _, result, *_ = bench
+    text = result.paths['md'].read_text()
+    assert '| task | PerAct | GNFactor | GNFactor / PerAct |' in text
+    assert '| push_button |' in text and '| **all** |' in text
+    assert 'PerAct 20.4%, GNFactor 31.7%, 1.55x' in text
+    assert text == comparison_markdown(config, result.outcomes)
+    png = result.paths['png'].read_bytes()
+    assert png[:8] == b'\x89PNG\r\n\x1a\n' and len(png) > 10_000
+    data = json.loads(result.paths['json'].read_text())
+    assert set(data['policies']) == {'gnfactor', 'peract'} and data['config']['steps'] == 3
+
+
+def test_ratio_text():
+    assert ratio_text(31.7, 20.4) == '1.55x'
+    assert ratio_text(10.0, 0.0) == 'n/a (PerAct 0%)'
+    assert ratio_text(0.0, 0.0) == 'n/a (both 0%)'
+
+
+def test_bad_settings_are_named(capsys):
+    with pytest.raises(ValueError, match='steps=0'):
+        LearningBenchConfig(steps=0)
+    with pytest.raises(ValueError, match="'fly'"):
+        LearningBenchConfig(tasks=('fly',))
+    assert main(['bench', 'learning', 'voxelizer']) == 2
+    assert 'runs alone' in capsys.readouterr().err
