@@ -30,6 +30,7 @@ setup(
         *data_folder('config'),
         *data_folder('msgs_doc'),
         *data_folder('bags'),
+        *data_folder('models'),
         *data_folder('launch'),
     ],
     install_requires=['setuptools'],

@@ -1,7 +1,7 @@
 # policy: voxel grid + gripper state + instruction -> /gnfactor/keyframe (+ pose, Q-map markers).
 policy:
   ros__parameters:
-    checkpoint: ''              # '' = UNTRAINED random weights from model_config (warned loudly)
+    checkpoint: 'package://gnfactor_ros/models/cpu/gnfactor.pt'   # shipped (models/README.md); '' = UNTRAINED random weights (warned loudly)
     model_config: cpu           # must match the checkpoint's grid and the voxelizer's
     device: cpu                 # or cuda when available
     trigger: step_request       # step_request | every_frame

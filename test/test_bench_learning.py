@@ -1,13 +1,15 @@
-"""gnfactor bench learning: both policies trained alike, evaluated on the same episodes, resumable."""
+"""gnfactor bench learning: both trained alike, evaluated on the same episodes, resumable."""
 
 import json
 import shutil
 
 import pytest
+import torch
 
 from gnfactor_ros.bench.learning import (comparison_markdown, LearningBenchConfig, ratio_text,
-                                         run_learning_bench)
+                                         run_learning_bench, ship)
 from gnfactor_ros.cli.main import main
+from gnfactor_ros.model.checkpoint import load_checkpoint, read_checkpoint
 from gnfactor_ros.paths import share_dir
 from gnfactor_ros.training.eval_report import EvalResults
 
@@ -48,7 +50,7 @@ def test_both_trained_alike_and_evaluated_on_the_same_episodes(bench):
     assert episodes[0] == episodes[1] and len(episodes[0]) == 2
     # Held-out bags: recorded from layouts the training bags and the evaluation do not use.
     heldout = sorted(p.name for p in (config.out / 'heldout_bags').iterdir() if p.is_dir())
-    assert len(heldout) == 1 and heldout[0].endswith('_s50000')
+    assert heldout == ['push_button_v00_s50004']      # variation 0 (in the bags), new layout
     assert gn.offline['all']['answered'] == pa.offline['all']['answered'] > 0
 
 
@@ -70,6 +72,23 @@ def test_table_puts_both_side_by_side_with_the_paper_reference(bench):
     assert png[:8] == b'\x89PNG\r\n\x1a\n' and len(png) > 10_000
     data = json.loads(result.paths['json'].read_text())
     assert set(data['policies']) == {'gnfactor', 'peract'} and data['config']['steps'] == 3
+
+
+def test_ship_writes_deployment_checkpoints_that_act_like_the_trained_ones(bench, tmp_path):
+    config, _, result, *_ = bench
+    shipped = {p.name: p for p in ship(result, config, tmp_path / 'models')}
+    assert {'gnfactor.pt', 'peract.pt', 'gnfactor_train_log.csv', 'gnfactor_curves.png',
+            'gnfactor_render.png', 'peract_eval.md', 'results.md',
+            'comparison.png'} <= set(shipped)
+    for name in ('gnfactor', 'peract'):
+        trained, _ = load_checkpoint(result.outcomes[name].checkpoint)
+        deployed, info = load_checkpoint(shipped[f'{name}.pt'])
+        assert info.step == 3 and info.extra['instructions'] and 'rng' not in info.extra
+        assert all(torch.equal(a, b) for a, b in zip(trained.state_dict().values(),
+                                                     deployed.state_dict().values()))
+        size = shipped[f'{name}.pt'].stat().st_size
+        assert size < result.outcomes[name].checkpoint.stat().st_size / 2   # no LAMB moments
+        assert read_checkpoint(shipped[f'{name}.pt'])['optimizer'] is None
 
 
 def test_ratio_text():

@@ -2,6 +2,7 @@
 
 import dataclasses
 import logging
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ from gnfactor_ros.model.checkpoint import save_checkpoint
 from gnfactor_ros.model.config import load_config
 from gnfactor_ros.model.field import NeuralFeatureField
 from gnfactor_ros.model.policy import GNFactorPolicy
+from gnfactor_ros.paths import resolve_package_path, share_dir
 from gnfactor_ros.suite.params import load_node_config
 from gnfactor_ros.suite.policy_runner import (build_policy, PolicyConfig, PolicyRunner,
                                               PolicyStartupError)
@@ -32,7 +34,8 @@ def language():
 
 
 def _config(**overrides):
-    return load_node_config(PolicyConfig, 'policy', overrides)
+    """The node's config; untrained unless a checkpoint is given (these test the runner)."""
+    return load_node_config(PolicyConfig, 'policy', {'checkpoint': '', **overrides})
 
 
 def _grid_msg(stamp_ns, scene=CPU.scene, seed=0):
@@ -59,10 +62,31 @@ def test_untrained_policy_is_flagged_and_warned(caplog):
     assert policy.renderer is None and not policy.training
 
 
+def test_the_default_config_loads_the_shipped_checkpoint(language):
+    runner = PolicyRunner(load_node_config(PolicyConfig, 'policy', {}), language=language)
+    assert not runner.untrained and runner.health.info['untrained'] == 'false'
+    assert runner.policy.renderer is None
+    # It was trained on the shipped bags: their instructions are known, others are not.
+    from gnfactor_ros.data.bag_reader import load_episode
+    shipped = {load_episode(bag).instruction for bag in sorted(share_dir('bags').iterdir())
+               if bag.is_dir()}
+    assert shipped == set(runner.known)
+
+
 def test_missing_checkpoint_names_the_path(tmp_path):
     path = tmp_path / 'no' / 'such.pt'
     with pytest.raises(PolicyStartupError, match=str(path)):
         PolicyRunner(_config(checkpoint=str(path)))
+
+
+def test_package_urls_resolve_in_the_share_folder_and_name_a_bad_one():
+    shipped = resolve_package_path('package://gnfactor_ros/config/policy.yaml')
+    assert shipped == share_dir('config') / 'policy.yaml' and shipped.is_file()
+    assert resolve_package_path('/tmp/x.pt') == Path('/tmp/x.pt')
+    with pytest.raises(ValueError, match='package://other/models/a.pt'):
+        resolve_package_path('package://other/models/a.pt')
+    with pytest.raises(PolicyStartupError, match='package://gnfactor_ros/models/none.pt'):
+        PolicyRunner(_config(checkpoint='package://gnfactor_ros/models/none.pt'))
 
 
 def test_checkpoint_of_another_grid_is_refused_at_start_up(tmp_path):

@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import fcntl
 import json
+import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,12 +37,13 @@ class LearningBenchConfig:
     out: Path = Path('out/bench_learning')
     model_config: str = 'cpu'
     tasks: tuple[str, ...] = ()            # () = every task of the simulated cell
-    steps: int = 3000
+    steps: int = 2000
     batch_size: int | None = None          # None: the model config's optim.batch_size
     episodes: int = 10                     # closed-loop episodes per task and seed
     seeds: tuple[int, ...] = (0, 1, 2)
     variants: tuple[str, ...] = ('train',)
     max_steps: int = 10                    # keyframe steps per episode (demos use 4-8)
+    variations: str = 'demos'              # 'demos': those the training bags cover; 'all'
     heldout_per_task: int = 1              # held-out demo bags per task (offline metrics)
     device: str = 'cpu'
     seed: int = 0
@@ -61,6 +63,9 @@ class LearningBenchConfig:
         for name in ('steps', 'episodes', 'max_steps'):
             if getattr(self, name) < 1:
                 raise ValueError(f'learning bench {name}={getattr(self, name)}: expected >= 1')
+        if self.variations not in ('demos', 'all'):
+            raise ValueError(f"learning bench variations={self.variations!r}: expected 'demos' "
+                             "(the training bags' variations) or 'all'")
         if self.heldout_per_task < 0 or not self.seeds or not self.variants:
             raise ValueError(f'learning bench heldout_per_task={self.heldout_per_task}, '
                              f'seeds={self.seeds}, variants={self.variants}: expected >= 0 '
@@ -87,9 +92,14 @@ class LearningBenchResult:
 
 
 def record_heldout_bags(config: LearningBenchConfig) -> list[Path]:
-    """One folder of held-out expert demos per task (recorded once, then reused)."""
+    """Held-out expert demos of every task, recorded once into OUT/heldout_bags, then reused.
+
+    New layouts (seeds from HELDOUT_FIRST_SEED up) of the first variations, 0..per_task-1,
+    which the shipped demo bags cover: offline metrics measure new scenes, not new words.
+    """
     from gnfactor_ros.sim.cell import SimCell
     from gnfactor_ros.sim.demos import record_demos
+    from gnfactor_ros.sim.tasks import task_class
     if config.heldout_per_task == 0:
         return []
     folder = config.out / 'heldout_bags'
@@ -102,9 +112,11 @@ def record_heldout_bags(config: LearningBenchConfig) -> list[Path]:
             cell = SimCell(render='none')
             try:
                 for task in config.tasks:
+                    # The recorder uses variation seed mod count: start at variation 0.
+                    count = len(task_class(task).variations)
                     record_demos(task, config.heldout_per_task, folder,
-                                 first_seed=HELDOUT_FIRST_SEED, progress=config.progress,
-                                 cell=cell)
+                                 first_seed=-(-HELDOUT_FIRST_SEED // count) * count,
+                                 progress=config.progress, cell=cell)
             finally:
                 cell.close()
             done.write_text(json.dumps(wanted))
@@ -132,9 +144,13 @@ def evaluate_policy(config: LearningBenchConfig, name: str, checkpoint: Path,
                     heldout: list[Path]) -> tuple[EvalResults, dict | None]:
     """Closed loop + offline, or the saved results of the same checkpoint and settings."""
     from gnfactor_ros.model.checkpoint import read_checkpoint
-    from gnfactor_ros.training.evaluate import CheckpointPolicy, evaluate, offline_metrics
+    from gnfactor_ros.suite.bag_play import bag_sequence
+    from gnfactor_ros.training.evaluate import (CheckpointPolicy, demo_variations, evaluate,
+                                                offline_metrics)
+    variations = (demo_variations(bag_sequence(config.bags)) if config.variations == 'demos'
+                  else None)
     settings = {'checkpoint_step': int(read_checkpoint(checkpoint)['step']),
-                'tasks': list(config.tasks), 'episodes': config.episodes,
+                'variations': variations, 'tasks': list(config.tasks), 'episodes': config.episodes,
                 'seeds': list(config.seeds), 'variants': list(config.variants),
                 'max_steps': config.max_steps,
                 'heldout': [p.name for p in heldout]}
@@ -148,7 +164,7 @@ def evaluate_policy(config: LearningBenchConfig, name: str, checkpoint: Path,
     results = evaluate(lambda cell: policy, tasks=list(config.tasks),
                        episodes_per_task=config.episodes, seeds=config.seeds,
                        variants=config.variants, max_steps=config.max_steps,
-                       progress=config.progress)
+                       progress=config.progress, variations=variations)
     offline = offline_metrics(policy, heldout, progress=config.progress) if heldout else None
     write_report(results, saved.parent, title=f'Closed-loop evaluation: {name}',
                  offline=offline, extra={'policy': policy.described, 'bench_settings': settings})
@@ -189,6 +205,33 @@ def run_learning_bench(config: LearningBenchConfig,
     return LearningBenchResult(outcomes, table, paths)
 
 
+def ship(result: LearningBenchResult, config: LearningBenchConfig, folder: Path) -> list[Path]:
+    """Deployment checkpoints of both policies plus their logs and the comparison, in folder.
+
+    folder/<policy>.pt loads with load_checkpoint (no optimizer: it cannot resume training);
+    the repository's models/cpu/ is written this way.
+    """
+    from gnfactor_ros.model.checkpoint import export_checkpoint
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, outcome in result.outcomes.items():
+        written.append(export_checkpoint(outcome.checkpoint, folder / f'{name}.pt'))
+        run = config.out / name
+        for source, target in ((run / 'train_log.csv', f'{name}_train_log.csv'),
+                               (run / 'curves.png', f'{name}_curves.png'),
+                               (run / 'eval' / 'results.md', f'{name}_eval.md'),
+                               (run / 'eval' / 'success.png', f'{name}_success.png')):
+            if source.is_file():
+                written.append(Path(shutil.copyfile(source, folder / target)))
+        renders = sorted((run / 'renders').glob('*.png'))
+        if renders:
+            written.append(Path(shutil.copyfile(renders[-1], folder / f'{name}_render.png')))
+    for path in result.paths.values():              # results.md/.json, comparison.png
+        written.append(Path(shutil.copyfile(path, folder / path.name)))
+    return written
+
+
 def _success(outcome: PolicyOutcome, variant: str) -> dict[str, tuple[float, float]]:
     return {r.task: (100 * r.mean, 100 * r.std) for r in outcome.results.summary()
             if r.variant == variant}
@@ -207,7 +250,10 @@ def comparison_markdown(config: LearningBenchConfig, outcomes: dict[str, PolicyO
              f'Same demos ({config.bags}), same budget: {config.steps} training steps each '
              f'(config `{config.model_config}`, seed {config.seed}); closed loop on the same '
              f'{config.episodes} episodes per task and seed, seeds {list(config.seeds)}, at most '
-             f'{config.max_steps} keyframe steps. Success rate (%), mean ± std over seeds.', '']
+             f'{config.max_steps} keyframe steps, '
+             + ('the variations the training demos cover' if config.variations == 'demos'
+                else 'every variation of each task')
+             + '. Success rate (%), mean ± std over seeds.', '']
     for variant in config.variants:
         a, b = _success(gn, variant), _success(pa, variant)
         lines += [f'## Variant `{variant}`', '',

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import torch
 
-from gnfactor_ros.bench.learning import LearningBenchConfig, POLICIES, run_learning_bench
+from gnfactor_ros.bench.learning import LearningBenchConfig, POLICIES, run_learning_bench, ship
 from gnfactor_ros.bench.suite import BenchSettings, CASES, run_suite
 from gnfactor_ros.bench.timing import markdown_table
 
@@ -50,11 +50,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                           help='scene variants to evaluate')
     learning.add_argument('--max-steps', type=int, default=defaults.max_steps,
                           help='keyframe steps per episode')
+    learning.add_argument('--variations', choices=('demos', 'all'), default=defaults.variations,
+                          help="closed-loop variations: 'demos' (those the training bags cover) "
+                               "or 'all' (unseen instructions too)")
     learning.add_argument('--heldout-per-task', type=int, default=defaults.heldout_per_task,
                           help='held-out demo bags per task for the offline metrics')
     learning.add_argument('--only', nargs='+', choices=POLICIES, default=list(POLICIES),
                           help='run only these policies (one per machine on a shared --out); '
                                'the table comes from the run that finds both done')
+    learning.add_argument('--ship', type=Path, metavar='DIR',
+                          help='also write deployment checkpoints (no optimizer) of both, their '
+                               'logs and the table to DIR (the repository\'s models/cpu/)')
     learning.add_argument('--no-progress', action='store_true', help='no progress bars')
 
 
@@ -64,6 +70,7 @@ def run_learning(args: argparse.Namespace) -> int:
         tasks=tuple(args.tasks),
         steps=args.steps, batch_size=args.batch_size, episodes=args.episodes,
         seeds=tuple(args.seeds), variants=tuple(args.variants), max_steps=args.max_steps,
+        variations=args.variations,
         heldout_per_task=args.heldout_per_task, device=args.device,
         progress=not args.no_progress)
     result = run_learning_bench(config, tuple(args.only))
@@ -73,6 +80,11 @@ def run_learning(args: argparse.Namespace) -> int:
         return 0
     print(result.table)
     print('wrote ' + ', '.join(str(p) for p in result.paths.values()))
+    if args.ship:
+        shipped = ship(result, config, args.ship)
+        sizes = ', '.join(f'{p.name} {p.stat().st_size / 1e6:.1f} MB' for p in shipped
+                          if p.suffix == '.pt')
+        print(f'shipped {len(shipped)} files to {args.ship}: {sizes}')
     return 0
 
 

@@ -15,6 +15,7 @@ import torch
 
 from gnfactor_ros.model.config import config_from_dict, GNFactorConfig
 from gnfactor_ros.model.policy import GNFactorPolicy
+from gnfactor_ros.paths import resolve_package_path
 
 FORMAT = 'gnfactor_ros.checkpoint'
 FORMAT_VERSION = 1
@@ -55,8 +56,8 @@ def save_checkpoint(path: str | Path, policy: GNFactorPolicy, *, step: int,
 
 
 def read_checkpoint(path: str | Path) -> dict[str, Any]:
-    """The raw checkpoint dict, validated for format and version."""
-    path = Path(path)
+    """The raw checkpoint dict, validated for format and version (package:// URLs resolve)."""
+    path = resolve_package_path(path)
     if not path.is_file():
         raise CheckpointError(f'checkpoint {str(path)!r} does not exist: expected a file written '
                               'by `gnfactor train` (save_checkpoint)')
@@ -82,6 +83,7 @@ def load_checkpoint(path: str | Path, *, device: str | torch.device = 'cpu',
     expected_config: when given (e.g. a node's configured model), the checkpoint's config must
     equal it; otherwise the error names the first differing section.
     """
+    path = resolve_package_path(path)
     payload = read_checkpoint(path)
     config = config_from_dict(payload['config'])
     if expected_config is not None and config != expected_config:
@@ -108,3 +110,26 @@ def load_checkpoint(path: str | Path, *, device: str | torch.device = 'cpu',
                           data_manifest_hash=str(payload['data_manifest_hash']),
                           extra=dict(payload['extra']))
     return policy, info
+
+
+# Training-only state, left out of a deployment checkpoint (it is 2/3 of a LAMB run's file).
+TRAINING_ONLY_EXTRA = ('rng', 'sampler')
+
+
+def export_checkpoint(source: str | Path, target: str | Path) -> Path:
+    """A deployment copy of a training checkpoint: weights, config, step, manifest and extra
+    (training instructions, train config), without the optimizer state and RNG states.
+
+    The copy loads into the same policy (load_checkpoint) but cannot resume training.
+    """
+    payload = read_checkpoint(source)
+    payload['optimizer'] = None
+    payload['extra'] = {k: v for k, v in payload['extra'].items()
+                        if k not in TRAINING_ONLY_EXTRA}
+    payload['extra']['exported_from'] = str(source)
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    partial = target.with_suffix(target.suffix + '.partial')
+    torch.save(payload, partial)
+    partial.replace(target)
+    return target

@@ -22,7 +22,6 @@ import dataclasses
 import logging
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import torch
 
@@ -30,6 +29,7 @@ from gnfactor_ros.data import messages, topics
 from gnfactor_ros.data.clouds import cloud_to_grid
 from gnfactor_ros.model.batch import PolicyObservation
 from gnfactor_ros.model.checkpoint import CheckpointError, load_checkpoint, read_checkpoint
+from gnfactor_ros.paths import resolve_package_path
 from gnfactor_ros.model.config import GNFactorConfig, load_config
 from gnfactor_ros.model.policy import GNFactorPolicy, PredictedKeyframe
 from gnfactor_ros.suite.health import Health
@@ -47,7 +47,8 @@ LANGUAGE_BY_DIM = {384: 'minilm', 512: 'clip'}     # perceiver.lang_dim -> encod
 
 @dataclass(frozen=True)
 class PolicyConfig:
-    checkpoint: str = param("checkpoint file ('' = UNTRAINED weights from model_config)")
+    checkpoint: str = param("checkpoint file or package://gnfactor_ros/... URL (default: the "
+                            "shipped models/cpu/gnfactor.pt; '' = UNTRAINED random weights)")
     model_config: str = param("model config ('cpu', 'paper' or a path): scene of the grids")
     device: str = param("torch device: 'cpu' or 'cuda' (when available)")
     trigger: str = param("'step_request' (answer StepRequests) or 'every_frame'")
@@ -101,9 +102,14 @@ def build_policy(config: PolicyConfig, device: torch.device) -> tuple[GNFactorPo
     """(policy in eval mode without renderer, untrained?) or PolicyStartupError."""
     expected = load_config(config.model_config)
     if config.checkpoint:
-        if not Path(config.checkpoint).is_file():
-            raise PolicyStartupError(f'checkpoint {config.checkpoint!r} does not exist: expected '
-                                     "a file written by save_checkpoint (or checkpoint '')")
+        try:
+            found = resolve_package_path(config.checkpoint)
+        except ValueError as error:
+            raise PolicyStartupError(f'checkpoint: {error}') from None
+        if not found.is_file():
+            raise PolicyStartupError(f'checkpoint {config.checkpoint!r} does not exist ({found}):'
+                                     ' expected a file written by save_checkpoint or gnfactor '
+                                     "bench learning --ship (or checkpoint '')")
         try:
             policy, info = load_checkpoint(config.checkpoint, device=device)
         except CheckpointError as error:

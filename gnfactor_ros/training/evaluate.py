@@ -8,7 +8,8 @@ stops as soon as the task's success check holds.
 Episode seeds: 100_000 + 1_000 * seed + episode. The shipped demo bags use layout seeds 0..2
 and `gnfactor sim record` counts up from --first-seed (0), so evaluation layouts never repeat a
 training layout unless someone records more than 100_000 demos. Episode e of a task uses
-variation e mod the task's variation count, so 25 episodes cover every variation.
+variation e mod the task's variation count, so 25 episodes cover every variation; or it cycles
+through a given list (e.g. the variations the training bags cover, demo_variations).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable, Protocol, Sequence
+from typing import Callable, Iterable, Mapping, Protocol, Sequence
 
 import numpy as np
 import torch
@@ -213,8 +214,12 @@ def run_episode(cell: SimCell, policy: EvalPolicy, task: str, variation: int, se
 def evaluate(policy_factory: Callable[[SimCell], EvalPolicy], *, tasks: Sequence[str],
              episodes_per_task: int = 25, seeds: Sequence[int] = (0, 1, 2),
              variants: Sequence[str] = ('train',), max_steps: int = 25, progress: bool = True,
-             cell: SimCell | None = None) -> EvalResults:
+             cell: SimCell | None = None,
+             variations: Mapping[str, Sequence[int]] | None = None) -> EvalResults:
     """Every (seed, variant, task, episode) closed loop; the factory gets the cell once.
+
+    variations: per task, the variations its episodes cycle through (default: all of them);
+    e.g. only those the training demos cover (demo_variations).
 
     The cell renders the front camera unless the factory says `needs_images = False` (the
     reference policies), which makes their evaluation physics-only.
@@ -223,7 +228,12 @@ def evaluate(policy_factory: Callable[[SimCell], EvalPolicy], *, tasks: Sequence
         raise ValueError(f'episodes_per_task={episodes_per_task}, max_steps={max_steps}, '
                          f'seeds={list(seeds)}, tasks={list(tasks)}, variants={list(variants)}:'
                          ' expected >= 1 of each')
-    counts = {task: len(task_class(task).variations) for task in tasks}
+    cycles = {task: list((variations or {}).get(task, range(len(task_class(task).variations))))
+              for task in tasks}
+    for task, cycle in cycles.items():
+        count = len(task_class(task).variations)
+        if not cycle or not all(0 <= v < count for v in cycle):
+            raise ValueError(f'variations of {task}: {cycle}: expected some of 0..{count - 1}')
     own = cell is None
     if own:
         cell = SimCell(render='front' if getattr(policy_factory, 'needs_images', True)
@@ -238,7 +248,8 @@ def evaluate(policy_factory: Callable[[SimCell], EvalPolicy], *, tasks: Sequence
             for variant in variants:
                 for task in tasks:
                     for episode in range(episodes_per_task):
-                        variation, layout = episode % counts[task], episode_seed(seed, episode)
+                        variation = cycles[task][episode % len(cycles[task])]
+                        layout = episode_seed(seed, episode)
                         outcome = run_episode(cell, policy, task, variation, layout, variant,
                                               max_steps)
                         records.append(EpisodeRecord(
@@ -252,6 +263,20 @@ def evaluate(policy_factory: Callable[[SimCell], EvalPolicy], *, tasks: Sequence
         if own:
             cell.close()
     return EvalResults(tuple(records), max_steps=max_steps)
+
+
+def demo_variations(bags: Sequence[Path]) -> dict[str, list[int]]:
+    """Per task, the variations that simulated demo bags cover (their /sim/episode records)."""
+    import yaml
+    from gnfactor_ros.data.bag_reader import load_episode
+    found: dict[str, set[int]] = {}
+    for bag in bags:
+        record = yaml.safe_load(load_episode(Path(bag)).custom.get('episode', '{}')) or {}
+        if 'task' not in record:
+            raise ValueError(f'bag {bag}: no /sim/episode record with its task and variation '
+                             '(expected a bag recorded by gnfactor sim record)')
+        found.setdefault(record['task'], set()).add(int(record['variation']))
+    return {task: sorted(v) for task, v in found.items()}
 
 
 class BagExpertPredictor:
