@@ -81,6 +81,12 @@ def test_summary_says_plainly_when_the_model_is_untrained():
     assert summary['stages_ms'] == {'policy.predict': 71.5}
     text = format_summary(summary)
     assert 'The model is untrained' in text and '| policy.predict | 71.5 |' in text
+    trained = RunBook('replay')
+    trained.on_diagnostics({'gnfactor_ros: policy': {
+        'untrained': 'false', 'checkpoint': 'package://gnfactor_ros/models/cpu/gnfactor.pt'}})
+    text = format_summary(trained.summary(None))
+    assert 'untrained' not in text
+    assert 'model: checkpoint package://gnfactor_ros/models/cpu/gnfactor.pt' in text
 
 
 def test_msgs_doc_nodes_md_is_current():

@@ -28,7 +28,7 @@ def _pids_alive(pids):
 
 
 def test_replay_of_one_bag_ends_by_itself_with_a_summary(tmp_path):
-    # Half speed: on a loaded 2-core machine the untrained policy's answer can take a second,
+    # Half speed: on a loaded 2-core machine the policy's answer can take a second,
     # and the demo's last step starts 0.5 s before the bag ends (msgs_doc/protocol.md).
     launch = _launch(tmp_path, 'replay', '--bag', 'push_button_v00_s0000', '--set',
                      'bag_play.start_delay_s=4.0', '--set', 'suite_monitor.finish_grace_s=2',
@@ -36,7 +36,7 @@ def test_replay_of_one_bag_ends_by_itself_with_a_summary(tmp_path):
     output = launch.communicate(timeout=240)[0]
     assert launch.returncode == 0, output[-4000:]
     assert 'suite_monitor finished (exit code 0)' in output
-    assert 'The model is untrained' in output
+    assert 'model: checkpoint package://gnfactor_ros/models/cpu/gnfactor.pt' in output
     summary = yaml.safe_load((tmp_path / 'run' / 'summary.yaml').read_text())
     assert summary['replay']['steps_expected'] == 4
     assert summary['replay']['steps_answered'] == 4, output[-4000:]

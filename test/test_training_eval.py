@@ -200,9 +200,10 @@ def test_cli_expert_with_offline_metrics(tmp_path, capsys):
     eval_cli.add_arguments(parser)
     args = parser.parse_args(['--expert', '--tasks', 'push_button', '--episodes', '1',
                               '--seeds', '0', '--bags', str(BAG), '--out', str(tmp_path),
-                              '--no-progress'])
+                              '--demo-variations', str(BAG.parent), '--no-progress'])
     assert eval_cli.run(args) == 0
     text = (tmp_path / 'results.md').read_text()
     assert '| push_button | 100.0 ± 0.0 |' in text and 'Offline keyframe metrics' in text
     assert (tmp_path / 'success.png').stat().st_size > 10_000
-    assert 'scripted expert' in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert 'scripted expert' in out and "'push_button': [0, 1, 2]" in out

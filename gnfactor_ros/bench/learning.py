@@ -37,7 +37,7 @@ class LearningBenchConfig:
     out: Path = Path('out/bench_learning')
     model_config: str = 'cpu'
     tasks: tuple[str, ...] = ()            # () = every task of the simulated cell
-    steps: int = 2000
+    steps: int = 3000
     batch_size: int | None = None          # None: the model config's optim.batch_size
     episodes: int = 10                     # closed-loop episodes per task and seed
     seeds: tuple[int, ...] = (0, 1, 2)

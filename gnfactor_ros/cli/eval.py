@@ -37,6 +37,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='evaluation seeds (mean and std are over these)')
     parser.add_argument('--variants', nargs='+', default=['train'], choices=VARIANTS,
                         help='scene variants, reported separately (generalization)')
+    parser.add_argument('--demo-variations', type=Path, metavar='BAGS',
+                        help='cycle only the variations these demo bags cover (e.g. the '
+                             'training bags: instructions the policy was trained on); default: '
+                             'every variation of each task')
     parser.add_argument('--max-steps', type=int, default=25, help='keyframe steps per episode')
     parser.add_argument('--bags', type=Path,
                         help='held-out demo bag or folder of bags for offline keyframe metrics')
@@ -62,9 +66,15 @@ def run(args: argparse.Namespace) -> int:
         title = predictor.described
     print(f'evaluating {title}: {len(args.tasks)} tasks x {args.episodes} episodes x '
           f'{len(args.seeds)} seeds x variants {args.variants}')
+    variations = None
+    if args.demo_variations is not None:
+        from gnfactor_ros.suite.bag_play import bag_sequence, resolve_bag
+        from gnfactor_ros.training.evaluate import demo_variations
+        variations = demo_variations(bag_sequence(resolve_bag(str(args.demo_variations))))
+        print(f'variations of the demo bags in {args.demo_variations}: {variations}')
     results = evaluate(factory, tasks=args.tasks, episodes_per_task=args.episodes,
                        seeds=args.seeds, variants=args.variants, max_steps=args.max_steps,
-                       progress=progress)
+                       progress=progress, variations=variations)
     offline = None
     if args.bags is not None:
         if predictor is None:

@@ -17,8 +17,10 @@ def format_summary(summary: dict) -> str:
     model = summary.get('model', '?')
     if str(model).startswith('UNTRAINED'):
         out += ['**The model is untrained (random weights): the numbers below measure the '
-                'plumbing, not the policy.** Train one with issue 6\'s `gnfactor train` and '
-                'pass `--checkpoint`.', '']
+                'plumbing, not the policy.** Train one with `gnfactor train` and pass '
+                '`--checkpoint`.', '']
+    else:
+        out += [f'model: {model}', '']
     out.append(f'keyframes predicted: {summary.get("keyframes", 0)}')
     if 'episodes' in summary:
         out.append(f'episodes: {summary["episodes"]}, success rate '

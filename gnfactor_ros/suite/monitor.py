@@ -203,7 +203,10 @@ class RunBook:
     def summary(self, replay: ReplayScorer | None) -> dict:
         out: dict = {'profile': self.profile, 'keyframes': self.keyframes}
         untrained = any(v.get('untrained') == 'true' for v in self.diagnostics.values())
-        out['model'] = 'UNTRAINED (random weights)' if untrained else 'checkpoint'
+        checkpoints = sorted({v['checkpoint'] for v in self.diagnostics.values()
+                              if v.get('checkpoint')})
+        out['model'] = ('UNTRAINED (random weights)' if untrained
+                        else 'checkpoint ' + ', '.join(checkpoints or ['?']))
         if self.end_to_end_ms:
             e2e = np.asarray(self.end_to_end_ms)
             out['end_to_end_ms'] = {'median': round(float(np.median(e2e)), 1),

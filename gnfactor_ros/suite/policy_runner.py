@@ -156,6 +156,7 @@ class PolicyRunner:
         except (ValueError, FileNotFoundError) as error:       # config, device, MissingModel
             raise PolicyStartupError(str(error)) from None
         self.health.info['untrained'] = 'true' if self.untrained else 'false'
+        self.health.info['checkpoint'] = config.checkpoint
         self.known = known_instructions(config)
         self.instruction = ''
         self._tokens: tuple[torch.Tensor, torch.Tensor] | None = None
