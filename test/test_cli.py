@@ -32,7 +32,7 @@ def test_demo_runs_the_main_job_on_the_simulated_cell(tmp_path, capsys):
     # The shipped bag replays and keyframe discovery finds the expert's steps in it.
     assert re.search(r'replay push_button_v00_s0000: \d+ frames .* finds [1-9]\d* keyframes', out)
     assert 'expert in the simulated cell: 4 keyframes, success True' in out
-    assert 'UNTRAINED' in out
+    assert 'checkpoint package://gnfactor_ros/models/cpu/gnfactor.pt (step ' in out
     assert re.search(r'step 0: \d+ points .* -> keyframe at \[[-\d., ]+\] m', out)
     assert re.search(r'-> (executed|refused \(\w+\))', out)
     assert re.search(r'policy\s+[\d.]+ ms', out)

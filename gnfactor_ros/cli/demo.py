@@ -5,8 +5,9 @@
 2. Expert: the task's scripted keyframes run in the simulated cell through the motion core.
 3. Policy: closed loop in the same episode: front RGB-D -> deprojection with the calibration ->
    voxel grid -> GNFactor (MiniLM instruction tokens) -> keyframe -> linear planner -> the arm,
-   for a few steps; every stage timed. Until a trained checkpoint ships, the weights are
-   seeded and untrained, and the output says so.
+   for a few steps; every stage timed. The cpu config runs the shipped checkpoint
+   (models/cpu/gnfactor.pt); --untrained or the paper config run seeded random weights, and the
+   output says so.
 Writes out/demo/demo.png: the front camera, the voxel grid from above and the best voxels.
 """
 
@@ -33,6 +34,7 @@ from gnfactor_ros.paths import share_dir
 HELP = ('run the main job: replay a shipped bag, the expert and the policy closed loop in the '
         'simulated cell')
 LOG = logging.getLogger(__name__)
+SHIPPED_CHECKPOINT = 'package://gnfactor_ros/models/cpu/gnfactor.pt'
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -42,8 +44,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--seed', type=int, default=0, help='episode and weight seed')
     parser.add_argument('--steps', type=int, default=3, help='policy keyframe steps to run')
     parser.add_argument('--config', default='cpu', help="model config: 'cpu', 'paper' or a path")
-    parser.add_argument('--checkpoint', type=Path,
-                        help='trained checkpoint (default: seeded untrained weights)')
+    parser.add_argument('--checkpoint',
+                        help=f'trained checkpoint (default with --config cpu: the shipped '
+                             f'{SHIPPED_CHECKPOINT})')
+    parser.add_argument('--untrained', action='store_true',
+                        help='seeded random weights instead of a checkpoint')
     parser.add_argument('--language', choices=('minilm', 'clip', 'hashed'), default='minilm',
                         help='instruction encoder: minilm (offline, ships its weights; 384-d, '
                              'the cpu config), clip (512-d, the paper config; needs its '
@@ -107,13 +112,16 @@ def replay_shipped_bag(args: argparse.Namespace) -> str:
 
 
 def _policy(args: argparse.Namespace, device: torch.device):
-    if args.checkpoint is not None:
-        policy, info = load_checkpoint(args.checkpoint, device=device)
-        return policy, f'checkpoint {args.checkpoint} (step {info.step})'
+    checkpoint = args.checkpoint
+    if checkpoint is None and args.config == 'cpu' and not args.untrained:
+        checkpoint = SHIPPED_CHECKPOINT
+    if checkpoint is not None and not args.untrained:
+        policy, info = load_checkpoint(checkpoint, device=device)
+        return policy, f'checkpoint {checkpoint} (step {info.step})'
     torch.manual_seed(args.seed)
     config = load_config(args.config)
     return (GNFactorPolicy(config).to(device).eval(),
-            f'config {config.name!r}, UNTRAINED seeded weights (no checkpoint given): the '
+            f'config {config.name!r}, UNTRAINED seeded weights (no checkpoint): the '
             'keyframes show the pipeline, not a skill')
 
 
