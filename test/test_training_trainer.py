@@ -206,3 +206,9 @@ def test_two_gloo_processes_match_one_process(tmp_path):
     payload = read_checkpoint(tmp_path / 'ddp' / 'checkpoints' / 'last.pt')
     assert payload['step'] == 2 and payload['extra']['world_size'] == 2
     assert [r['step'] for r in _rows(tmp_path / 'ddp' / 'train_log.csv')] == [2]
+
+
+def test_curves_are_running_means_of_the_logged_rows():
+    from gnfactor_ros.training.logs import smoothed
+    assert smoothed([1.0, 2.0, 3.0, 4.0, 5.0], window=2).tolist() == [1.0, 1.5, 2.5, 3.5, 4.5]
+    assert smoothed([4.0, 0.0, 8.0], window=10).tolist() == [4.0, 2.0, 4.0]

@@ -62,6 +62,18 @@ class CsvLog:
             csv.DictWriter(handle, fieldnames=self.columns).writerow(row)
 
 
+SMOOTHING = 10           # a batch of 2 makes single rows noisy; the CSV keeps every raw value
+
+
+def smoothed(values: tuple[float, ...] | list[float], window: int = SMOOTHING) -> np.ndarray:
+    """Trailing running mean (the first rows average what exists so far)."""
+    values = np.asarray(values, dtype=np.float64)
+    sums = np.cumsum(values)
+    counts = np.minimum(np.arange(1, len(values) + 1), window)
+    sums[window:] = sums[window:] - sums[:-window]
+    return sums / counts
+
+
 def plot_curves(rows: list[dict[str, float]], path: Path, *, title: str = '') -> Path:
     """Losses (log scale) on the left, accuracies and PSNR on the right, against the step."""
     import matplotlib
@@ -76,20 +88,23 @@ def plot_curves(rows: list[dict[str, float]], path: Path, *, title: str = '') ->
             continue
         steps, values = zip(*points)
         if key.startswith('loss'):
-            left.plot(steps, values, label=key, linewidth=2.0 if key == 'loss' else 1.0)
+            left.plot(steps, smoothed(values), label=key,
+                      linewidth=2.0 if key == 'loss' else 1.0)
         elif key.startswith('acc'):
-            right.plot(steps, values, label=key)
+            right.plot(steps, smoothed(values), label=key)
+        elif key == 'psnr':
+            psnr_axis.plot(steps, smoothed(values), '--', label=key, color='grey')
         elif 'psnr' in key:
             psnr_axis.plot(steps, values, '--o' if key == 'render_psnr' else '--', label=key,
                            color='black' if key == 'render_psnr' else 'grey', markersize=3)
     left.set_yscale('log')
     left.set_xlabel('step')
-    left.set_title('losses')
+    left.set_title(f'losses (running mean of {SMOOTHING} logged rows)')
     for axis, where in ((left, 'upper right'), (right, 'upper left'), (psnr_axis, 'lower right')):
         if axis.get_legend_handles_labels()[0]:
             axis.legend(fontsize=7, loc=where)
     right.set_xlabel('step')
-    right.set_title('accuracies (solid), PSNR dB (dashed, right axis)')
+    right.set_title('accuracies (solid), PSNR dB (dashed, right axis; render: dots)')
     figure.suptitle(title)
     figure.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -264,6 +264,8 @@ def train(config: TrainConfig, dataset: Any, *, resume: bool = True,
                       elapsed + time.monotonic() - began, context.world_size)
             dist_utils.barrier(context)
     bar.close()
+    if main and log.rows:
+        plot_curves(log.rows, curves_path, title=title)     # also after a no-op resume
     dist_utils.shutdown(context)
     return TrainResult(step=max(start, config.steps), logs=dict(row), checkpoint=last,
                        csv=csv_path, curves=curves_path, renders=tuple(renders))
