@@ -116,7 +116,7 @@ def record_heldout_bags(config: LearningBenchConfig) -> list[Path]:
                     count = len(task_class(task).variations)
                     record_demos(task, config.heldout_per_task, folder,
                                  first_seed=-(-HELDOUT_FIRST_SEED // count) * count,
-                                 progress=config.progress, cell=cell)
+                                 orbit=False, progress=config.progress, cell=cell)
             finally:
                 cell.close()
             done.write_text(json.dumps(wanted))
