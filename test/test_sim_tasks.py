@@ -110,3 +110,15 @@ def test_bad_names_are_refused_with_the_choices(cell):
         cell.reset('push_button', 0, 0, variant='huge')
     with pytest.raises(ValueError, match='variation 12'):
         cell.reset('push_button', 12, 0)
+
+
+def test_a_layout_without_room_is_drawn_again(cell):
+    # Evaluation seed 1, episode 8: the larger target block left no room for the other two
+    # (gnfactor eval crashed there); the layout is now redrawn from the same generator.
+    cell.reset('put_block_in_box', 2, 101_008, 'larger')
+    first = cell.physics.data.qpos.copy()
+    cell.reset('put_block_in_box', 2, 101_008, 'larger')
+    assert np.array_equal(first, cell.physics.data.qpos)          # still seeded
+    from gnfactor_ros.sim.tasks.base import NoRoom, sample_spots
+    with pytest.raises(NoRoom, match='no room for 3 objects'):
+        sample_spots(np.random.default_rng(0), 3, (0.0, 0.1), (0.0, 0.1), [0.05] * 3)

@@ -79,6 +79,13 @@ def nearest_square_yaw(yaw: float, reference: float = 0.0) -> float:
     return reference + (yaw - reference + np.pi / 4) % (np.pi / 2) - np.pi / 4
 
 
+class NoRoom(RuntimeError):
+    """The objects of a layout do not fit the area they are sampled in."""
+
+
+PLACE_ATTEMPTS = 20
+
+
 def sample_spots(rng: np.random.Generator, count: int, x: tuple[float, float],
                  y: tuple[float, float], radii: list[float],
                  taken: list[tuple[np.ndarray, float]] | None = None,
@@ -101,7 +108,7 @@ def sample_spots(rng: np.random.Generator, count: int, x: tuple[float, float],
                 break
         if len(out) == count:
             return out
-    raise RuntimeError(f'no room for {count} objects (radii {radii}) in x {x}, y {y}')
+    raise NoRoom(f'no room for {count} objects (radii {radii}) in x {x}, y {y}')
 
 
 @dataclass
@@ -145,11 +152,19 @@ class Task(ABC):
               rng: np.random.Generator) -> None:
         """Colours and a random layout for this episode (the caller runs mj_forward)."""
         self.variation = self._check(variation)
-        layout = self.place(model, data, rng)
-        if self.variant == 'distractor':
-            spot = sample_spots(rng, 1, (0.25, 0.55), (-0.3, 0.3), [CAN_RADIUS],
-                                layout.footprints, gap=0.04)[0]
-            model.body('distractor').pos[:2] = spot
+        # An early object can leave no room for the later ones (larger blocks, a distractor):
+        # the whole layout is drawn again from the same generator, so it stays seeded.
+        for attempt in range(PLACE_ATTEMPTS):
+            try:
+                layout = self.place(model, data, rng)
+                if self.variant == 'distractor':
+                    spot = sample_spots(rng, 1, (0.25, 0.55), (-0.3, 0.3), [CAN_RADIUS],
+                                        layout.footprints, gap=0.04)[0]
+                    model.body('distractor').pos[:2] = spot
+                break
+            except NoRoom:
+                if attempt == PLACE_ATTEMPTS - 1:
+                    raise
 
     def descriptions(self) -> dict[str, str]:
         """Object key -> description where the episode's colours changed it."""
