@@ -99,7 +99,9 @@ def test_bag_frame_to_keyframe_with_bad_messages_in_between(tmp_path):
 
         policy_status = [diagnostic_values(m).get('gnfactor_ros: policy')
                          for m in probe.messages(protocol.DIAGNOSTICS)]
-        assert any(v and v.get('untrained') == 'true' for v in policy_status)
+        # The default config runs the shipped checkpoint, and says which.
+        assert any(v and v.get('untrained') == 'false' and v.get('checkpoint', '').endswith(
+            'models/cpu/gnfactor.pt') for v in policy_status)
         refused.process.wait(30)
         assert refused.poll() == 1 and str(missing) in refused.output()
 
