@@ -3,11 +3,12 @@
 import json
 import shutil
 
+import numpy as np
 import pytest
 import torch
 
-from gnfactor_ros.bench.learning import (comparison_markdown, LearningBenchConfig, ratio_text,
-                                         run_learning_bench, ship)
+from gnfactor_ros.bench.learning import (comparison_markdown, late_mean, LearningBenchConfig,
+                                         ratio_text, run_learning_bench, ship)
 from gnfactor_ros.cli.main import main
 from gnfactor_ros.model.checkpoint import load_checkpoint, read_checkpoint
 from gnfactor_ros.paths import share_dir
@@ -89,6 +90,14 @@ def test_ship_writes_deployment_checkpoints_that_act_like_the_trained_ones(bench
         size = shipped[f'{name}.pt'].stat().st_size
         assert size < result.outcomes[name].checkpoint.stat().st_size / 2   # no LAMB moments
         assert read_checkpoint(shipped[f'{name}.pt'])['optimizer'] is None
+
+
+def test_late_action_loss_averages_the_last_logged_rows(tmp_path):
+    log = tmp_path / 'train_log.csv'
+    log.write_text('step,loss_action,psnr\n1,9.0,\n2,4.0,10\n3,2.0,11\n')
+    assert late_mean(log, 'loss_action', rows=2) == 3.0
+    assert late_mean(log, 'psnr', rows=50) == 10.5
+    assert np.isnan(late_mean(log, 'loss_recon'))
 
 
 def test_ratio_text():

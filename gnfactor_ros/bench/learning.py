@@ -12,6 +12,7 @@ up where it stopped when the same command runs again.
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import fcntl
 import json
@@ -26,6 +27,7 @@ from gnfactor_ros.training.eval_report import ALL, EvalResults, write_report
 
 PAPER_RLBENCH = {'peract': 20.4, 'gnfactor': 31.7}        # multi-task success (%), Table 1
 POLICIES = ('gnfactor', 'peract')
+LATE_ROWS = 50                       # a batch of 2 makes one row noisy: average the last ones
 HELDOUT_FIRST_SEED = 50_000          # held-out demo layouts (training: 0.., evaluation: 100000..)
 
 
@@ -79,7 +81,8 @@ class PolicyOutcome:
     name: str                              # 'gnfactor' | 'peract'
     checkpoint: Path
     train_seconds: float
-    final_logs: dict[str, float]
+    final_logs: dict[str, float]          # the last logged row
+    late_action_loss: float               # loss_action, mean of the last LATE_ROWS logged rows
     results: EvalResults
     offline: dict | None
 
@@ -193,7 +196,7 @@ def run_learning_bench(config: LearningBenchConfig,
         seconds = float(trained.logs.get('seconds', time.monotonic() - began))
         results, offline = evaluate_policy(config, name, trained.checkpoint, heldout)
         outcomes[name] = PolicyOutcome(name, trained.checkpoint, seconds, dict(trained.logs),
-                                       results, offline)
+                                       late_mean(trained.csv, 'loss_action'), results, offline)
     if set(outcomes) != set(POLICIES):
         return None
     table = comparison_markdown(config, outcomes)
@@ -230,6 +233,13 @@ def ship(result: LearningBenchResult, config: LearningBenchConfig, folder: Path)
     for path in result.paths.values():              # results.md/.json, comparison.png
         written.append(Path(shutil.copyfile(path, folder / path.name)))
     return written
+
+
+def late_mean(csv_path: Path, key: str, rows: int = LATE_ROWS) -> float:
+    """The mean of `key` over the last `rows` rows of a train_log.csv that have it."""
+    with open(csv_path, newline='') as handle:
+        values = [float(r[key]) for r in csv.DictReader(handle) if r.get(key)]
+    return float(np.mean(values[-rows:])) if values else float('nan')
 
 
 def _success(outcome: PolicyOutcome, variant: str) -> dict[str, tuple[float, float]]:
@@ -269,7 +279,8 @@ def comparison_markdown(config: LearningBenchConfig, outcomes: dict[str, PolicyO
               f'{paper["peract"]}%, GNFactor {paper["gnfactor"]}%, '
               f'{ratio_text(paper["gnfactor"], paper["peract"])}.', '',
               '## Training and offline keyframe metrics (held-out demo bags)', '',
-              '| policy | training time | final action loss | translation error median (cm) '
+              f'| policy | training time | action loss (last {LATE_ROWS} logs) '
+              '| translation error median (cm) '
               '| rotation accuracy | gripper accuracy | forced-contact episodes |',
               '|---|---:|---:|---:|---:|---:|---:|']
     for outcome in (pa, gn):
@@ -277,7 +288,7 @@ def comparison_markdown(config: LearningBenchConfig, outcomes: dict[str, PolicyO
         forced = sum(r.forced for r in outcome.results.records)
         lines.append(
             f'| {outcome.name} | {outcome.train_seconds / 60:.1f} min | '
-            f'{outcome.final_logs.get("loss_action", float("nan")):.2f} | '
+            f'{outcome.late_action_loss:.2f} | '
             f'{off.get("translation_cm_median", "-")} | '
             + (f'{100 * off["rotation_accuracy"]:.1f}% | {100 * off["gripper_accuracy"]:.1f}%'
                if off.get('answered') else '- | -') + f' | {forced} |')
@@ -315,5 +326,6 @@ def _to_json(config: LearningBenchConfig, outcomes: dict[str, PolicyOutcome]) ->
                 for k, v in dataclasses.asdict(config).items()}
     return {'config': settings, 'paper_rlbench': PAPER_RLBENCH,
             'policies': {name: {'checkpoint': str(o.checkpoint), 'train_seconds': o.train_seconds,
-                                'final_logs': o.final_logs, 'offline': o.offline,
+                                'final_logs': o.final_logs,
+                                'late_action_loss': o.late_action_loss, 'offline': o.offline,
                                 **o.results.to_dict()} for name, o in outcomes.items()}}
