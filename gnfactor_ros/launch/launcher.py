@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
 
-from gnfactor_ros.launch.process import node_command, NodeProcess, ros_environment
+from gnfactor_ros.launch.process import node_command, NodeProcess, ros_environment, stop_all
 from gnfactor_ros.launch.profiles import Profile
 from gnfactor_ros.paths import config_dir
 
@@ -80,9 +80,12 @@ class Launcher:
         return LaunchResult(code, self.stop(), reason)
 
     def stop(self) -> dict[str, int]:
-        """SIGINT to every node at once, then wait (escalating per node); their exit codes."""
-        for process in self.processes.values():
-            process.interrupt()
+        """SIGINT to every node at once, then SIGTERM and SIGKILL to all still running; codes.
+
+        The escalation runs over all nodes together, so Ctrl-C takes at most one SIGINT wait
+        plus the two short ones however many nodes hang (not that sum per node).
+        """
+        stop_all(list(self.processes.values()))
         codes = {node: process.stop() for node, process in reversed(self.processes.items())}
         for node, rc in codes.items():
             if rc not in (0, -2, 130):

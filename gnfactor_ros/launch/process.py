@@ -13,6 +13,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 from typing import Any, Callable, TextIO
 
@@ -99,21 +100,27 @@ class NodeProcess:
     def output(self) -> str:
         return '\n'.join(self.lines)
 
-    def interrupt(self) -> None:
-        if self.process.poll() is None:
-            self.process.send_signal(signal.SIGINT)
-
     def stop(self, timeout_s: float = 10.0) -> int:
         """SIGINT (the node shuts down cleanly), then SIGTERM, then SIGKILL; the exit code."""
-        for sig, wait in ((signal.SIGINT, timeout_s), (signal.SIGTERM, 3.0),
-                          (signal.SIGKILL, 3.0)):
-            if self.process.poll() is not None:
-                break
-            self.process.send_signal(sig)
-            try:
-                self.process.wait(wait)
-            except subprocess.TimeoutExpired:
-                continue
+        stop_all([self], sigint_wait_s=timeout_s)
         self.process.wait()
         self._reader.join(timeout=2.0)
         return self.process.returncode
+
+
+def stop_all(processes: list[NodeProcess], *, sigint_wait_s: float = 10.0) -> None:
+    """SIGINT, then SIGTERM (3 s), then SIGKILL (3 s) to those still running: each signal goes
+    to all of them at once and they are awaited under one deadline."""
+    for sig, wait in ((signal.SIGINT, sigint_wait_s), (signal.SIGTERM, 3.0),
+                      (signal.SIGKILL, 3.0)):
+        running = [p for p in processes if p.poll() is None]
+        if not running:
+            return
+        for process in running:
+            process.process.send_signal(sig)
+        deadline = time.monotonic() + wait
+        for process in running:
+            try:
+                process.process.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
