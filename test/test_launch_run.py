@@ -7,6 +7,7 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 import yaml
 
 from ros_probe import private_domain_id
@@ -66,10 +67,21 @@ def test_ctrl_c_stops_every_node_cleanly(tmp_path):
         if '[launch] started' in line:
             pids.append(int(line.rsplit('pid ', 1)[1].rstrip(')\n')))
     assert len(pids) == 5, ''.join(lines)
-    time.sleep(8.0)                                      # let the nodes come up
+    # Ctrl-C once the policy is up (it loads the shipped checkpoint and MiniLM; on a loaded
+    # machine that can take longer than a fixed sleep).
+    while time.monotonic() < deadline + 60 and not any('policy ready' in x for x in lines):
+        lines.append(launch.stdout.readline())
+    time.sleep(1.0)
     assert len(_pids_alive(pids)) == 5, ''.join(lines)
     os.killpg(launch.pid, signal.SIGINT)                 # Ctrl-C in the terminal
-    output = ''.join(lines) + launch.communicate(timeout=60)[0]
+    try:
+        output = ''.join(lines) + launch.communicate(timeout=60)[0]
+    except subprocess.TimeoutExpired as timeout:
+        os.killpg(launch.pid, signal.SIGKILL)
+        tail = timeout.output or ''
+        tail = tail.decode(errors='replace') if isinstance(tail, bytes) else tail
+        seen = ''.join(lines) + tail
+        pytest.fail(f'launch did not stop within 60 s of Ctrl-C:\n{seen[-6000:]}')
     assert launch.returncode == 130, output[-3000:]
     assert 'interrupted (Ctrl-C): stopping all nodes' in output
     assert _pids_alive(pids) == [], output[-3000:]

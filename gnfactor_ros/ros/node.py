@@ -22,6 +22,7 @@ from typing import Any, Callable, TypeVar
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
@@ -156,7 +157,13 @@ def run_node(factory: Callable[[], SuiteNode], args: list[str] | None = None) ->
         node = factory()
         executor.add_node(node)
         while rclpy.ok() and node.exit_code is None:
-            executor.spin_once(timeout_sec=0.1)
+            try:
+                executor.spin_once(timeout_sec=0.1)
+            except RCLError:
+                # Ctrl-C's handler can shut the context down while spin_once builds its wait
+                # set ("the given context is not valid"): that is the shutdown, not a fault.
+                if rclpy.ok():
+                    raise
         code = node.exit_code or 0
     except StartupError as error:
         rclpy.logging.get_logger('gnfactor_ros').fatal(f'cannot start: {error}')
