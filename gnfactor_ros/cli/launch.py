@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 from pathlib import Path
 
 import yaml
@@ -33,6 +34,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Python leaves SIGINT ignored when the parent ignored it (nohup, some CI runners, a test
+    # process): Ctrl-C must still stop the launch, so take it back explicitly.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     overrides = list(args.set)
     profile = load_profile(args.profile)
     if args.bag:
