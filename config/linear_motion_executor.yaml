@@ -6,8 +6,8 @@ linear_motion_executor:
     # Keyframes outside this box (m, base frame) are rejected before planning: the policy's
     # scene bounds (config/model_cpu.yaml scene). The planner refuses targets outside its own
     # (smaller) workspace box of config/xarm7.yaml with reason outside_workspace.
-    workspace_min: [0.05, -0.40, -0.05]
-    workspace_max: [0.85, 0.40, 0.75]
+    workspace_min: [0.12, -0.32, -0.04]
+    workspace_max: [0.76, 0.32, 0.56]
     stale_after_s: 0.25           # joint states arrive at 100 Hz: 25 missed ones are stale
     monitor_hz: 50.0
     arrival_timeout_s: 2.0

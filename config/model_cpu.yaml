@@ -1,17 +1,24 @@
 # The paper's architecture scaled to train on a 2-core CPU (tests, CI, the shipped checkpoint).
 # Same modules and wiring as model_paper.yaml; only widths, counts and resolutions shrink:
-#   40^3 voxels (2 cm over the simulated cell's 0.8 m cube), patch 5 -> 8^3 = 512 voxel tokens + 77 language,
-#   128 x 128 latents, 2 self-attention blocks, field 128 wide with 2 blocks, 128 rays of 32+16+16.
+#   40^3 voxels (1.5-1.6 cm over the simulated cell's task region), patch 5 -> 8^3 = 512 voxel
+#   tokens + 77 language, 128 x 128 latents, 2 self-attention blocks, field 128 wide with 2
+#   blocks, 64 rays of 32+16+16 inside the scene box.
 # The feature width matches the offline MiniLM teacher/language encoder (384).
 name: cpu
 use_neural_field: true
 episode_keyframes: 25
 scene:
-  # The simulated cell's voxel box (robot base frame: the arm stands on the table, top at z = 0);
-  # the paper config keeps the official RLBench bounds. Bounds are per cell.
+  # The simulated cell's task region (robot base frame: the arm stands on the table, top at
+  # z = 0); the paper config keeps the official RLBench bounds. Bounds are per cell. Demo
+  # keyframes lie in about x 0.28-0.52, y +-0.26 (+-0.28 for new_position), z 0.02-0.24; the
+  # box gives 1.6 x 1.6 x 1.5 cm voxels, and its z layers start 4 below the executor's
+  # 0.02 m floor so that the floor is a voxel face (no voxel straddles it).
   voxel_size: 40
-  bounds_min: [0.05, -0.40, -0.05]
-  bounds_max: [0.85, 0.40, 0.75]
+  bounds_min: [0.12, -0.32, -0.04]
+  bounds_max: [0.76, 0.32, 0.56]
+  # The keyframe box of config/xarm7.yaml's workspace: the policy only picks voxels inside.
+  keyframe_min: [0.15, -0.45, 0.02]
+  keyframe_max: [0.70, 0.45, 0.70]
   channel_order: peract
 encoder:
   channels: [8, 16, 16, 32]
@@ -28,7 +35,7 @@ field:
   density_activation: relu
   language_dim: 0               # official: perceiver token_dim (language fed to the MLP)
 render:
-  rays_per_step: 128
+  rays_per_step: 64
   num_coarse: 32
   num_fine_depth: 16
   num_fine_extra: 16
@@ -38,6 +45,7 @@ render:
   near: 0.1
   far: 4.0
   perturb: true
+  clip_to_scene: true           # samples only where each ray crosses the scene box
 perceiver:
   patch_size: 5
   patch_channels: 32
@@ -57,17 +65,32 @@ perceiver:
 heads:
   rotation_bins: 72
   fuse_channels: 0
-  mlp_hidden: 64
+  mlp_hidden: 128
+  action_features: local        # rotation/gripper/collision also read the target voxel + proprio
 loss:
   action_weight: 1.0
-  lambda_recon: 0.01
-  lambda_feat: 0.01
+  lambda_recon: 3.0             # field share of the volume gradient: measured, logged
+  lambda_feat: 1.0
+  standardize_features: true    # teacher features standardized per channel (checkpoint stats)
 optim:
-  lr: 0.0005
-  weight_decay: 1.0e-6
+  # AdamW, warmup + cosine: LAMB's lr * ||w|| steps leave the heads at their label floor in the
+  # few thousand steps a CPU affords (the paper config keeps LAMB).
+  optimizer: adamw
+  schedule: cosine
+  warmup_steps: 200
+  final_lr_ratio: 0.05
+  grad_clip_norm: 10.0
+  lr: 0.001
+  weight_decay: 1.0e-4
   betas: [0.9, 0.999]
-  eps: 1.0e-6
-  bias_correction: true         # official code: false (pytorch-lamb copy)
-  max_weight_norm: null         # official code: 10.0
+  eps: 1.0e-8
+  bias_correction: true         # LAMB only
+  max_weight_norm: null         # LAMB only
   batch_size: 2
-  iterations: 2000
+  iterations: 3000
+augment:
+  # The cell's layouts vary by a few cm and about +-15 deg (PerAct's +-12.5 cm / +-45 deg is
+  # for a 1 m RLBench box and measured 29% translation / 0% rotation fit on these demos).
+  translation_m: 0.05
+  yaw_deg: 15.0
+  max_tries: 10

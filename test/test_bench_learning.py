@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from gnfactor_ros.bench.learning import (comparison_markdown, late_mean, LearningBenchConfig,
-                                         ratio_text, run_learning_bench, ship)
+                                         ratio_text, record_training_demos, run_learning_bench,
+                                         ship)
 from gnfactor_ros.cli.main import main
 from gnfactor_ros.model.checkpoint import load_checkpoint, read_checkpoint
 from gnfactor_ros.paths import share_dir
@@ -25,7 +26,9 @@ def bench(tmp_path_factory):
     for name in BAGS:
         shutil.copytree(share_dir('bags') / name, bags / name)
     config = LearningBenchConfig(bags=bags, out=root / 'run', tasks=('push_button',), steps=3,
-                                 episodes=2, seeds=(0,), max_steps=2, progress=False)
+                                 episodes=2, seeds=(0,), max_steps=2, progress=False,
+                                 generalization=('distractor',), generalization_episodes=1,
+                                 curve_every=2, curve_episodes=1)
     partial = run_learning_bench(config, only=('peract',))
     peract_eval = config.out / 'peract' / 'eval' / 'results.json'
     first_eval = peract_eval.stat().st_mtime_ns
@@ -46,13 +49,48 @@ def test_both_trained_alike_and_evaluated_on_the_same_episodes(bench):
             for name in ('gnfactor', 'peract')}
     assert logs['gnfactor'][-1].startswith('3,') and logs['peract'][-1].startswith('3,')
     assert 'psnr' in logs['gnfactor'][0] and 'psnr' not in logs['peract'][0]   # field off
-    episodes = [[(r.task, r.variation, r.episode_seed) for r in o.results.records]
+    episodes = [[(r.task, r.variation, r.variant, r.episode_seed) for r in o.results.records]
                 for o in (gn, pa)]
-    assert episodes[0] == episodes[1] and len(episodes[0]) == 2
+    # 2 train episodes, then 1 generalization episode (distractor) on seed 0.
+    assert episodes[0] == episodes[1] and len(episodes[0]) == 3
+    assert [e[2] for e in episodes[0]] == ['train', 'train', 'distractor']
     # Held-out bags: recorded from layouts the training bags and the evaluation do not use.
     heldout = sorted(p.name for p in (config.out / 'heldout_bags').iterdir() if p.is_dir())
     assert heldout == ['push_button_v00_s50004']      # variation 0 (in the bags), new layout
     assert gn.offline['all']['answered'] == pa.offline['all']['answered'] > 0
+
+
+def test_success_against_steps_and_keyframe_metrics(bench):
+    config, _, result, *_ = bench
+    for name in ('gnfactor', 'peract'):
+        curve = result.outcomes[name].curve
+        assert [p['step'] for p in curve] == [2, 3]            # every curve_every, and the last
+        assert all(p['episodes'] == 1 and 0.0 <= p['success'] <= 1.0 for p in curve)
+        offline = result.outcomes[name].offline['all']
+        for key in ('translation_voxel_accuracy', 'translation_within_1cm',
+                    'rotation_within_10deg', 'gripper_accuracy_keyframe'):
+            assert 0.0 <= offline[key] <= 1.0
+    png = result.paths['curve'].read_bytes()
+    assert png[:8] == b'\x89PNG\r\n\x1a\n'
+    text = result.paths['md'].read_text()
+    assert '## Success against training steps' in text and '| step 2 | step 3 | best |' in text
+    assert '## Variant `distractor`' in text and 'exact voxel' in text
+    data = json.loads(result.paths['json'].read_text())
+    assert [p['step'] for p in data['policies']['gnfactor']['success_vs_steps']] == [2, 3]
+
+
+def test_training_demos_are_recorded_once_when_no_bags_are_given(tmp_path):
+    config = LearningBenchConfig(out=tmp_path / 'run', tasks=('push_button',),
+                                 demos_per_task=1, progress=False)
+    folder = record_training_demos(config)
+    assert folder == config.out / 'demos' == config.bags
+    bags = sorted(p.name for p in folder.iterdir() if p.is_dir())
+    assert bags == ['push_button_v00_s0000']
+    stamp = (folder / bags[0] / 'metadata.yaml').stat().st_mtime_ns
+    assert record_training_demos(config) == folder            # reused, not recorded again
+    assert (folder / bags[0] / 'metadata.yaml').stat().st_mtime_ns == stamp
+    given = LearningBenchConfig(bags=folder, out=tmp_path / 'other')
+    assert record_training_demos(given) == folder
 
 
 def test_the_second_run_reuses_the_finished_stages(bench):
@@ -111,5 +149,9 @@ def test_bad_settings_are_named(capsys):
         LearningBenchConfig(steps=0)
     with pytest.raises(ValueError, match="'fly'"):
         LearningBenchConfig(tasks=('fly',))
+    with pytest.raises(ValueError, match="'rainy'"):
+        LearningBenchConfig(generalization=('rainy',))
+    with pytest.raises(ValueError, match='demos_per_task=-1'):
+        LearningBenchConfig(demos_per_task=-1)
     assert main(['bench', 'learning', 'voxelizer']) == 2
     assert 'runs alone' in capsys.readouterr().err

@@ -17,7 +17,7 @@ from gnfactor_ros.suite.params import load_node_config
 from gnfactor_ros.suite.protocol import KeyframeCommand, MotionStatus
 
 TARGET = np.array([0.4, 0.1, 0.25])
-UNREACHABLE = np.array([0.69, 0.39, 0.03])     # inside both boxes, 0.8 m out at table height
+UNREACHABLE = np.array([0.70, 0.32, 0.03])     # inside both boxes, 0.77 m out at table height
 
 
 @pytest.fixture(scope='module')

@@ -17,7 +17,7 @@ def test_cpu_config_output_shapes():
     channels = CPU.encoder.out_channels + CPU.perceiver.out_channels   # (v, v_PT) = 64
     heads = QHeads(CPU.heads, in_channels=channels)
     n = CPU.scene.voxel_size
-    out = heads(torch.randn(2, channels, n, n, n))
+    out = heads(torch.randn(2, channels, n, n, n), torch.randn(2, 4))
     assert isinstance(out, QOutput)
     assert out.translation.shape == (2, n, n, n)
     assert out.rotation.shape == (2, 3, CPU.heads.rotation_bins)
@@ -140,3 +140,53 @@ def test_one_channel_conv_equals_torch_conv3d_forward_and_backward():
     expected = torch.autograd.grad(reference.square().sum(), (x, conv.weight, conv.bias))
     for got, want in zip(grads, expected):
         assert torch.allclose(got, want, atol=1e-4)
+
+
+def _local_heads(channels: int = 6) -> QHeads:
+    torch.manual_seed(0)
+    return QHeads(HeadsConfig(rotation_bins=72, mlp_hidden=16, action_features='local'),
+                  in_channels=channels)
+
+
+def test_local_heads_read_the_target_voxel_and_proprio():
+    heads = _local_heads()
+    volume, proprio = torch.randn(1, 6, 5, 5, 5), torch.zeros(1, 4)
+    at = heads(volume, proprio, target_index=torch.tensor([[1, 2, 3]]))
+    # Changing only that voxel's features changes the rotation; another voxel's does not
+    # (beyond the pooled terms, which it also moves, so compare against a far voxel's change
+    # under a target at the same place).
+    changed = volume.clone()
+    changed[0, :, 1, 2, 3] += 0.5
+    assert not torch.allclose(heads(changed, proprio, target_index=torch.tensor([[1, 2, 3]])
+                                    ).rotation, at.rotation)
+    elsewhere = heads(volume, proprio, target_index=torch.tensor([[4, 0, 0]]))
+    assert not torch.allclose(elsewhere.rotation, at.rotation)
+    assert torch.equal(elsewhere.translation, at.translation)   # the voxel only feeds the MLP
+    other_step = heads(volume, torch.tensor([[0.0, 0.0, 0.0, 0.5]]),
+                       target_index=torch.tensor([[1, 2, 3]]))
+    assert not torch.allclose(other_step.gripper, at.gripper)
+
+
+def test_local_heads_default_to_the_masked_argmax():
+    heads = _local_heads()
+    volume, proprio = torch.randn(1, 6, 5, 5, 5), torch.zeros(1, 4)
+    free = heads(volume, proprio)
+    best = torch.nonzero(free.translation[0] == free.translation[0].max())[0]
+    assert torch.allclose(free.rotation, heads(volume, proprio, target_index=best[None]).rotation)
+    mask = torch.ones(5, 5, 5, dtype=torch.bool)
+    mask[tuple(best.tolist())] = False                     # the best voxel is not allowed
+    masked = heads(volume, proprio, voxel_mask=mask)
+    runner_up = torch.nonzero(free.translation[0] == free.translation[0][mask].max())[0]
+    assert torch.allclose(masked.rotation,
+                          heads(volume, proprio, target_index=runner_up[None]).rotation)
+
+
+def test_local_heads_refuse_missing_proprio_and_bad_index():
+    heads = _local_heads()
+    volume = torch.randn(2, 6, 5, 5, 5)
+    with pytest.raises(ValueError, match='proprio'):
+        heads(volume)
+    with pytest.raises(ValueError, match='target_index shape'):
+        heads(volume, torch.zeros(2, 4), target_index=torch.zeros(2, 2, dtype=torch.long))
+    with pytest.raises(ValueError, match="action_features='pooled'"):
+        HeadsConfig(action_features='pooled')

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from gnfactor_ros.model.lamb import Lamb
+from gnfactor_ros.model.config import OptimConfig
+from gnfactor_ros.model.lamb import build_optimizer, Lamb
 
 
 def reference_lamb(w, grads, *, lr, betas, eps, weight_decay, bias_correction=True,
@@ -177,3 +178,36 @@ def test_build_optimizer_follows_the_config_variant():
     assert group['max_weight_norm'] is None
     group = build_optimizer([w], official).param_groups[0]
     assert group['bias_correction'] is False and group['max_weight_norm'] == 10.0
+
+
+def test_adamw_with_warmup_and_cosine_is_selectable():
+    import math
+    from gnfactor_ros.model.lamb import learning_rate
+    config = OptimConfig(optimizer='adamw', schedule='cosine', warmup_steps=10,
+                         final_lr_ratio=0.1, lr=1e-3, weight_decay=1e-4)
+    optimizer = build_optimizer([torch.nn.Parameter(torch.ones(3))], config)
+    assert isinstance(optimizer, torch.optim.AdamW)
+    assert optimizer.param_groups[0]['weight_decay'] == 1e-4
+    assert math.isclose(learning_rate(config, 1, 110), 1e-4)          # warmup 1/10
+    assert math.isclose(learning_rate(config, 10, 110), 1e-3)         # peak
+    assert math.isclose(learning_rate(config, 60, 110), 0.55e-3)      # half way down
+    assert math.isclose(learning_rate(config, 110, 110), 1e-4)        # final_lr_ratio * lr
+    rates = [learning_rate(config, s, 110) for s in range(10, 111)]
+    assert all(a >= b for a, b in zip(rates, rates[1:]))
+    paper = OptimConfig()                                             # LAMB, constant
+    assert isinstance(build_optimizer([torch.nn.Parameter(torch.ones(3))], paper), Lamb)
+    assert learning_rate(paper, 1, 100) == learning_rate(paper, 100, 100) == paper.lr
+    with pytest.raises(ValueError, match="optimizer='sgd'"):
+        OptimConfig(optimizer='sgd')
+    with pytest.raises(ValueError, match="schedule='step'"):
+        OptimConfig(schedule='step')
+
+
+def test_the_paper_config_keeps_lamb_and_the_cpu_config_uses_adamw():
+    from gnfactor_ros.model.config import load_config
+    paper, cpu = load_config('paper'), load_config('cpu')
+    assert (paper.optim.optimizer, paper.optim.schedule) == ('lamb', 'constant')
+    assert (cpu.optim.optimizer, cpu.optim.schedule) == ('adamw', 'cosine')
+    assert paper.heads.action_features == 'global' and cpu.heads.action_features == 'local'
+    assert (paper.augment.translation_m, paper.augment.yaw_deg) == (0.125, 45.0)
+    assert (cpu.augment.translation_m, cpu.augment.yaw_deg) == (0.05, 15.0)

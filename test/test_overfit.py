@@ -70,7 +70,7 @@ def test_cpu_policy_overfits_a_handful_of_samples():
     policy = GNFactorPolicy(config)
     batch = _real_batch(config)
     optimizer = build_optimizer(policy.parameters(),
-                                dataclasses.replace(config.optim, lr=10 * config.optim.lr))
+                                dataclasses.replace(config.optim, optimizer='lamb', lr=5e-3))
     history = []
     for _ in range(MAX_STEPS):
         optimizer.zero_grad(set_to_none=True)

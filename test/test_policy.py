@@ -148,3 +148,37 @@ def test_official_language_conditioned_field_is_reachable_by_config(cpu_config):
         assert torch.equal(policy.render(out.volume, padded).coarse.rgb, base)
         assert not torch.allclose(policy.render(out.volume, real).coarse.rgb, base)
     assert before.shape == (2, config.render.rays_per_step, 3)
+
+
+def test_select_action_picks_only_voxels_the_executor_accepts(cpu_config):
+    # The cpu scene's keyframe box is the arm's workspace: its floor (z 0.02 m) is a voxel face.
+    scene = cpu_config.scene
+    mask = scene.keyframe_voxel_mask()
+    lo = np.array(scene.bounds_min) + np.array(scene.resolution) * 0.5
+    floor_layer = int(round((scene.keyframe_min[2] - scene.bounds_min[2]) / scene.resolution[2]))
+    assert not mask[:, :, :floor_layer].any() and mask[:, :, floor_layer:].any()
+    assert lo[2] + scene.resolution[2] * floor_layer >= scene.keyframe_min[2]
+    torch.manual_seed(0)
+    policy = GNFactorPolicy(cpu_config).eval()
+    with torch.no_grad():   # all logits equal: an unmasked argmax is voxel (0, 0, 0), off the box
+        policy.heads.translation.weight.zero_()
+        policy.heads.translation.bias.zero_()
+    assert not mask[0, 0, 0]
+    batch = random_batch(cpu_config, batch_size=1, device=torch.device('cpu'))
+    obs = _observation(cpu_config, batch)
+    for _ in range(3):
+        prediction = policy.select_action(obs)
+        index = prediction.discrete.translation_index
+        assert mask[tuple(index)]
+        assert np.all(prediction.position >= scene.keyframe_min)
+        assert np.all(prediction.position <= scene.keyframe_max)
+        assert np.all(prediction.top_voxel_centres[:, 2] >= scene.keyframe_min[2])
+
+
+def test_scene_keyframe_box_is_validated():
+    from gnfactor_ros.core.scene import ConfigError, SceneConfig
+    assert SceneConfig().keyframe_voxel_mask().all()                 # no box: every voxel
+    with pytest.raises(ConfigError, match='both or neither'):
+        SceneConfig(keyframe_min=(0.0, 0.0, 0.0))
+    with pytest.raises(ConfigError, match='keyframe box'):
+        SceneConfig(keyframe_min=(0.0, 0.0, float('nan')), keyframe_max=(1.0, 1.0, 1.0))

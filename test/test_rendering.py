@@ -1,5 +1,6 @@
 """Rays, samplers, NeRF compositing and the coarse-to-fine renderer, checked on analytic fields."""
 
+import dataclasses
 import math
 
 import pytest
@@ -9,7 +10,7 @@ from torch import nn
 from gnfactor_ros.model.config import load_config, RenderConfig
 from gnfactor_ros.model.field import FieldOutput, NeuralFeatureField
 from gnfactor_ros.model.rays import camera_rays, Rays, sample_ray_batch
-from gnfactor_ros.model.renderer import composite, NeuralRenderer
+from gnfactor_ros.model.renderer import composite, NeuralRenderer, ray_box_interval
 from gnfactor_ros.model.samplers import (depth_guided_samples, importance_samples,
                                          merge_samples, uniform_samples)
 
@@ -263,7 +264,8 @@ def _cpu_renderer() -> tuple[NeuralRenderer, torch.Tensor, Rays, tuple]:
     field = NeuralFeatureField(config.field, volume_channels=config.encoder.out_channels)
     renderer = NeuralRenderer(field=field, config=config.render)
     volume = torch.randn(2, config.encoder.out_channels, 8, 8, 8, requires_grad=True)
-    centre = torch.tensor([0.2, 0.0, 1.1])
+    # Rays from 1 m away through the middle of the scene box.
+    centre = (torch.tensor(config.scene.bounds_min) + torch.tensor(config.scene.bounds_max)) / 2
     directions = nn.functional.normalize(torch.randn(2, 5, 3), dim=-1)
     rays = Rays(origins=centre - 1.0 * directions, directions=directions,
                 z_scale=torch.ones(2, 5))
@@ -291,3 +293,31 @@ def test_perturb_only_in_training() -> None:
     renderer.train()
     third = renderer(volume, rays, *bounds, generator=torch.Generator().manual_seed(0))
     assert not torch.allclose(third.coarse.t, first.coarse.t)
+
+
+def test_clipped_rays_sample_only_inside_the_scene_box() -> None:
+    config = load_config('cpu')
+    assert config.render.clip_to_scene
+    renderer, volume, rays, bounds = _cpu_renderer()
+    passes = renderer(volume, rays, *bounds)
+    lo, hi = torch.tensor(bounds[0]), torch.tensor(bounds[1])
+    for rendered in (passes.coarse, passes.fine):
+        points = (rays.origins.unsqueeze(2)
+                  + rendered.t.unsqueeze(-1) * rays.directions.unsqueeze(2))
+        assert bool(((points >= lo - 1e-4) & (points <= hi + 1e-4)).all())
+    # The same rays unclipped (the paper's sampling) spend most samples outside the box.
+    unclipped = NeuralRenderer(field=renderer.field, config=dataclasses.replace(
+        config.render, clip_to_scene=False))
+    t = unclipped(volume, rays, *bounds).coarse.t
+    points = rays.origins.unsqueeze(2) + t.unsqueeze(-1) * rays.directions.unsqueeze(2)
+    inside = ((points >= lo) & (points <= hi)).all(dim=-1).float().mean()
+    assert inside < 0.5
+
+
+def test_ray_box_interval_slab_test() -> None:
+    origins = torch.tensor([[[-1.0, 0.5, 0.5], [-1.0, 5.0, 0.5], [0.5, 0.5, 0.5]]])
+    directions = torch.tensor([[[1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]])
+    rays = Rays(origins=origins, directions=directions, z_scale=torch.ones(1, 3))
+    near, far = ray_box_interval(rays, (0.0, 0.0, 0.0), (1.0, 1.0, 1.0), 0.1, 4.0)
+    assert torch.allclose(near, torch.tensor([[1.0, 0.1, 0.1]]))   # miss -> [near, far]
+    assert torch.allclose(far, torch.tensor([[2.0, 4.0, 0.5]]))    # inside: from near to exit

@@ -188,9 +188,11 @@ def test_items_collate_into_a_policy_batch(cache, model, language):
 def test_baseline_items_and_augment(cache, model, language):
     baseline = dataclasses.replace(model, use_neural_field=False)
 
+    metres = 5 * model.scene.resolution[0]                     # exactly 5 voxels along x
+
     def shift(sample, rng):
-        return dataclasses.replace(sample, points=sample.points + np.float32([0.1, 0, 0]),
-                                   keyframe_position=sample.keyframe_position + [0.1, 0, 0])
+        return dataclasses.replace(sample, points=sample.points + np.float32([metres, 0, 0]),
+                                   keyframe_position=sample.keyframe_position + [metres, 0, 0])
 
     plain = TrainingDataset(cache, baseline, augment=None, num_rays=16, seed=0,
                             language=language)
@@ -199,7 +201,7 @@ def test_baseline_items_and_augment(cache, model, language):
     assert len(plain) == len(cache)                            # no views needed without field
     a, b = plain[0], moved[0]
     assert not any(k.startswith('ray_') for k in a)
-    step = round(0.1 / model.scene.resolution[0])
+    step = 5
     assert (b[BatchKey.TRANSLATION_INDEX] - a[BatchKey.TRANSLATION_INDEX]).tolist() == \
         [step, 0, 0]
     batch = collate([plain[i] for i in range(2)])

@@ -38,6 +38,7 @@ def tiny_config(perturb=True):
     values['render'].update(rays_per_step=16, num_coarse=8, num_fine_depth=4, num_fine_extra=4,
                             perturb=perturb)
     values['heads'].update(mlp_hidden=16)
+    values['optim'].update(warmup_steps=2)          # runs of a dozen steps
     return config_from_dict(values)
 
 
@@ -91,7 +92,7 @@ def _rows(path):
 
 def test_config_is_validated_and_defaults_come_from_the_model():
     config = TrainConfig(model_config=tiny_config(), out='run')
-    assert config.batch_size == 2 and config.steps == 2000 and config.num_rays == 16
+    assert config.batch_size == 2 and config.steps == 3000 and config.num_rays == 16
     assert TrainConfig(model_config=tiny_config(), out='r', baseline='peract').policy_config \
         .use_neural_field is False
     with pytest.raises(ValueError, match='batch_size'):

@@ -35,15 +35,23 @@ HELDOUT_FIRST_SEED = 50_000          # held-out demo layouts (training: 0.., eva
 class LearningBenchConfig:
     """The whole comparison. The defaults fit a 2-core CPU in about 2 hours (cpu config)."""
 
-    bags: Path = Path('bags')
+    bags: Path | None = None               # None: record demos_per_task demos into OUT/demos
+    demos_per_task: int = 20               # the paper's 20 demos per task (seeds 0..19)
     out: Path = Path('out/bench_learning')
     model_config: str = 'cpu'
     tasks: tuple[str, ...] = ()            # () = every task of the simulated cell
-    steps: int = 3000
+    steps: int = 2000
     batch_size: int | None = None          # None: the model config's optim.batch_size
-    episodes: int = 10                     # closed-loop episodes per task and seed
+    episodes: int = 25                     # closed-loop episodes per task and seed (train)
     seeds: tuple[int, ...] = (0, 1, 2)
     variants: tuple[str, ...] = ('train',)
+    # Generalization variants (distractor, larger, ...): episodes per task, seed 0 only.
+    generalization: tuple[str, ...] = ('distractor', 'larger', 'smaller', 'new_position')
+    generalization_episodes: int = 5
+    # Success against training steps: every curve_every steps' checkpoint, curve_episodes per
+    # task on seed 0 (0: no curve).
+    curve_every: int = 500
+    curve_episodes: int = 3
     max_steps: int = 10                    # keyframe steps per episode (demos use 4-8)
     variations: str = 'demos'              # 'demos': those the training bags cover; 'all'
     heldout_per_task: int = 1              # held-out demo bags per task (offline metrics)
@@ -52,22 +60,29 @@ class LearningBenchConfig:
     progress: bool = True
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, 'bags', Path(self.bags))
         object.__setattr__(self, 'out', Path(self.out))
+        object.__setattr__(self, 'bags', Path(self.bags) if self.bags is not None
+                           else self.out / 'demos')
+        object.__setattr__(self, 'generalization', tuple(self.generalization))
         object.__setattr__(self, 'seeds', tuple(self.seeds))
         object.__setattr__(self, 'variants', tuple(self.variants))
         from gnfactor_ros.sim.tasks import TASKS, VARIANTS
         object.__setattr__(self, 'tasks', tuple(self.tasks) or tuple(TASKS))
-        unknown = sorted(set(self.tasks) - set(TASKS)) + sorted(set(self.variants) - set(VARIANTS))
+        unknown = sorted(set(self.tasks) - set(TASKS)) + sorted(
+            set(self.variants + self.generalization) - set(VARIANTS))
         if unknown:
             raise ValueError(f'learning bench tasks/variants {unknown}: expected tasks from '
                              f'{list(TASKS)} and variants from {list(VARIANTS)}')
-        for name in ('steps', 'episodes', 'max_steps'):
+        for name in ('steps', 'episodes', 'max_steps', 'generalization_episodes',
+                     'curve_every'):
             if getattr(self, name) < 1:
                 raise ValueError(f'learning bench {name}={getattr(self, name)}: expected >= 1')
         if self.variations not in ('demos', 'all'):
             raise ValueError(f"learning bench variations={self.variations!r}: expected 'demos' "
                              "(the training bags' variations) or 'all'")
+        if self.demos_per_task < 0 or self.curve_episodes < 0:
+            raise ValueError(f'learning bench demos_per_task={self.demos_per_task}, '
+                             f'curve_episodes={self.curve_episodes}: expected >= 0')
         if self.heldout_per_task < 0 or not self.seeds or not self.variants:
             raise ValueError(f'learning bench heldout_per_task={self.heldout_per_task}, '
                              f'seeds={self.seeds}, variants={self.variants}: expected >= 0 '
@@ -85,6 +100,7 @@ class PolicyOutcome:
     late_action_loss: float               # loss_action, mean of the last LATE_ROWS logged rows
     results: EvalResults
     offline: dict | None
+    curve: tuple[dict, ...] = ()           # {'step', 'success', 'episodes'} sorted by step
 
 
 @dataclass(frozen=True)
@@ -126,6 +142,37 @@ def record_heldout_bags(config: LearningBenchConfig) -> list[Path]:
     return sorted(p for p in folder.iterdir() if p.is_dir())
 
 
+def record_training_demos(config: LearningBenchConfig) -> Path:
+    """The training bags: --bags as given, or demos_per_task expert demos of every task
+    recorded once into OUT/demos (layout seeds 0.., variation = seed mod count, as
+    `gnfactor sim record`), then reused; a lock keeps two `--only` runs from both recording."""
+    from gnfactor_ros.sim.cell import SimCell
+    from gnfactor_ros.sim.demos import record_demos
+    folder = config.out / 'demos'
+    if config.bags != folder:
+        return config.bags
+    folder.mkdir(parents=True, exist_ok=True)
+    done = folder / 'done.json'
+    wanted = {'per_task': config.demos_per_task, 'tasks': list(config.tasks)}
+    with open(config.out / '.demos.lock', 'w') as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (done.is_file() and json.loads(done.read_text()) == wanted):
+            if config.demos_per_task < 1:
+                raise ValueError(f'learning bench: no --bags and demos_per_task='
+                                 f'{config.demos_per_task}: expected bags or >= 1 demos')
+            shutil.rmtree(folder)                  # an interrupted recording starts over
+            folder.mkdir(parents=True)
+            cell = SimCell(render='none')
+            try:
+                for task in config.tasks:
+                    record_demos(task, config.demos_per_task, folder, orbit=True,
+                                 progress=config.progress, cell=cell)
+            finally:
+                cell.close()
+            done.write_text(json.dumps(wanted))
+    return folder
+
+
 def train_policy(config: LearningBenchConfig, name: str):
     """Train (or resume to the end) one of the two policies; returns its TrainResult."""
     from gnfactor_ros.model.config import load_config
@@ -136,7 +183,7 @@ def train_policy(config: LearningBenchConfig, name: str):
         model_config=load_config(config.model_config), out=config.out / name,
         steps=config.steps, batch_size=config.batch_size, seed=config.seed,
         device=config.device, baseline='' if name == 'gnfactor' else name,
-        checkpoint_every=max(1, min(500, config.steps)),
+        checkpoint_every=max(1, min(config.curve_every, config.steps)),
         render_every=max(1, min(500, config.steps)))
     return train_from_bags(train_config, config.bags, config.out / 'cache',
                            DatasetConfig(model_config=config.model_config),
@@ -156,7 +203,8 @@ def evaluate_policy(config: LearningBenchConfig, name: str, checkpoint: Path,
                 'variations': variations, 'tasks': list(config.tasks), 'episodes': config.episodes,
                 'seeds': list(config.seeds), 'variants': list(config.variants),
                 'max_steps': config.max_steps,
-                'heldout': [p.name for p in heldout]}
+                'heldout': [p.name for p in heldout],
+                'generalization': [list(config.generalization), config.generalization_episodes]}
     saved = config.out / name / 'eval' / 'results.json'
     if saved.is_file():
         data = json.loads(saved.read_text())
@@ -168,10 +216,77 @@ def evaluate_policy(config: LearningBenchConfig, name: str, checkpoint: Path,
                        episodes_per_task=config.episodes, seeds=config.seeds,
                        variants=config.variants, max_steps=config.max_steps,
                        progress=config.progress, variations=variations)
+    if config.generalization:
+        # Seed 0 only: the new layouts are what varies, and they cost as much as the main run.
+        general = evaluate(lambda cell: policy, tasks=list(config.tasks),
+                           episodes_per_task=config.generalization_episodes, seeds=(0,),
+                           variants=config.generalization, max_steps=config.max_steps,
+                           progress=config.progress, variations=variations)
+        results = EvalResults(results.records + general.records, max_steps=config.max_steps)
     offline = offline_metrics(policy, heldout, progress=config.progress) if heldout else None
     write_report(results, saved.parent, title=f'Closed-loop evaluation: {name}',
                  offline=offline, extra={'policy': policy.described, 'bench_settings': settings})
     return results, offline
+
+
+def success_curve(config: LearningBenchConfig, name: str) -> list[dict]:
+    """Closed-loop success of every curve_every-th checkpoint of one policy, sorted by step.
+
+    curve_episodes per task on seed 0, the train variant; each point is saved to
+    OUT/<name>/curve.json and reused while its settings hold.
+    """
+    from gnfactor_ros.suite.bag_play import bag_sequence
+    from gnfactor_ros.training.evaluate import CheckpointPolicy, demo_variations, evaluate
+    if config.curve_episodes == 0:
+        return []
+    folder = config.out / name / 'checkpoints'
+    steps = [s for s in range(config.curve_every, config.steps + 1, config.curve_every)]
+    if config.steps not in steps:
+        steps.append(config.steps)
+    path = config.out / name / 'curve.json'
+    settings = {'episodes': config.curve_episodes, 'tasks': list(config.tasks),
+                'max_steps': config.max_steps, 'variations': config.variations}
+    saved = json.loads(path.read_text()) if path.is_file() else {}
+    points = saved.get('points', {}) if saved.get('settings') == settings else {}
+    variations = (demo_variations(bag_sequence(config.bags)) if config.variations == 'demos'
+                  else None)
+    for step in steps:
+        checkpoint = folder / f'step_{step:06d}.pt'
+        if str(step) in points or not checkpoint.is_file():
+            continue
+        policy = CheckpointPolicy(checkpoint, config.device)
+        results = evaluate(lambda cell: policy, tasks=list(config.tasks),
+                           episodes_per_task=config.curve_episodes, seeds=(0,),
+                           variants=('train',), max_steps=config.max_steps,
+                           progress=config.progress, variations=variations)
+        points[str(step)] = {'step': step, 'episodes': len(results.records),
+                             'success': float(np.mean([r.success for r in results.records]))}
+        path.write_text(json.dumps({'settings': settings, 'points': points}, indent=1))
+    return sorted(points.values(), key=lambda p: p['step'])
+
+
+def plot_success_curves(outcomes: dict[str, PolicyOutcome], path: Path) -> Path:
+    """Closed-loop success (%) against training steps, one line per policy."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6.0, 4.0))
+    for name, colour in (('peract', '#8c8c8c'), ('gnfactor', '#1f77b4')):
+        curve = outcomes[name].curve if name in outcomes else ()
+        if curve:
+            ax.plot([p['step'] for p in curve], [100 * p['success'] for p in curve], 'o-',
+                    color=colour, label=f"{name} ({curve[0]['episodes']} episodes per point)")
+    ax.set_xlabel('training step')
+    ax.set_ylabel('closed-loop success (%)')
+    ax.set_ylim(0, 105)
+    ax.set_title('Success against training steps (train variant, seed 0)')
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
 
 
 def run_learning_bench(config: LearningBenchConfig,
@@ -186,6 +301,7 @@ def run_learning_bench(config: LearningBenchConfig,
     if unknown or not only:
         raise ValueError(f'learning bench only={list(only)}: expected some of {list(POLICIES)}')
     config.out.mkdir(parents=True, exist_ok=True)
+    record_training_demos(config)
     heldout = record_heldout_bags(config)
     outcomes = {}
     for name in POLICIES:
@@ -195,16 +311,19 @@ def run_learning_bench(config: LearningBenchConfig,
         trained = train_policy(config, name)
         seconds = float(trained.logs.get('seconds', time.monotonic() - began))
         results, offline = evaluate_policy(config, name, trained.checkpoint, heldout)
+        curve = tuple(success_curve(config, name))
         outcomes[name] = PolicyOutcome(name, trained.checkpoint, seconds, dict(trained.logs),
-                                       late_mean(trained.csv, 'loss_action'), results, offline)
+                                       late_mean(trained.csv, 'loss_action'), results, offline,
+                                       curve)
     if set(outcomes) != set(POLICIES):
         return None
     table = comparison_markdown(config, outcomes)
     paths = {'md': config.out / 'results.md', 'json': config.out / 'results.json',
-             'png': config.out / 'comparison.png'}
+             'png': config.out / 'comparison.png', 'curve': config.out / 'success_vs_steps.png'}
     paths['md'].write_text(table)
     paths['json'].write_text(json.dumps(_to_json(config, outcomes), indent=1))
     plot_comparison(outcomes, paths['png'])
+    plot_success_curves(outcomes, paths['curve'])
     return LearningBenchResult(outcomes, table, paths)
 
 
@@ -264,8 +383,11 @@ def comparison_markdown(config: LearningBenchConfig, outcomes: dict[str, PolicyO
              + ('the variations the training demos cover' if config.variations == 'demos'
                 else 'every variation of each task')
              + '. Success rate (%), mean ± std over seeds.', '']
-    for variant in config.variants:
+    for variant in gn.results.variants():
         a, b = _success(gn, variant), _success(pa, variant)
+        if variant in config.generalization:
+            lines += [f'Generalization: {config.generalization_episodes} episodes per task, '
+                      'seed 0 (std 0).', '']
         lines += [f'## Variant `{variant}`', '',
                   '| task | PerAct | GNFactor | GNFactor / PerAct |', '|---|---:|---:|---:|']
         for task in [t for t in a if t != ALL] + [ALL]:
@@ -278,8 +400,37 @@ def comparison_markdown(config: LearningBenchConfig, outcomes: dict[str, PolicyO
     lines += [f'Paper reference (RLBench, 10 tasks, 20 demos each, 100k steps on GPUs): PerAct '
               f'{paper["peract"]}%, GNFactor {paper["gnfactor"]}%, '
               f'{ratio_text(paper["gnfactor"], paper["peract"])}.', '',
-              '## Training and offline keyframe metrics (held-out demo bags)', '',
-              f'| policy | training time | action loss (last {LATE_ROWS} logs) '
+              '## Training and offline keyframe metrics (held-out demo bags)', '']
+    general = [v for v in gn.results.variants() if v in config.generalization]
+    if general:
+        mean_gn = np.mean([_success(gn, v)[ALL][0] for v in general])
+        mean_pa = np.mean([_success(pa, v)[ALL][0] for v in general])
+        lines += [f'Generalization, mean over {general}: PerAct {mean_pa:.1f}%, GNFactor '
+                  f'{mean_gn:.1f}%, {ratio_text(mean_gn, mean_pa)}.', '']
+    lines += ['## Success against training steps (seed 0, train variant)', '',
+              '| policy | ' + ' | '.join(f"step {p['step']}" for p in gn.curve) + ' | best |',
+              '|---|' + '---:|' * (len(gn.curve) + 1)]
+    for outcome in (pa, gn):
+        best = max(outcome.curve, key=lambda p: (p['success'], -p['step'])) if outcome.curve \
+            else None
+        cells = [f"{100 * p['success']:.1f}" for p in outcome.curve][:len(gn.curve)]
+        cells += [''] * (len(gn.curve) - len(cells))
+        lines.append(f'| {outcome.name} | ' + ' | '.join(cells) + ' | '
+                     + (f"step {best['step']} ({100 * best['success']:.1f}%)" if best else '-')
+                     + ' |')
+    lines += ['', 'The tables above evaluate the LAST checkpoint (as the paper does); the best '
+              'one is named for reference, never picked on the evaluation episodes.', '',
+              '## Per-keyframe metrics on held-out demo bags', '',
+              '| policy | exact voxel | translation <= 1 cm | rotation <= 10 deg '
+              '| gripper |', '|---|---:|---:|---:|---:|']
+    for outcome in (pa, gn):
+        off = (outcome.offline or {}).get('all', {})
+        if 'translation_voxel_accuracy' in off:
+            lines.append(f"| {outcome.name} | {100 * off['translation_voxel_accuracy']:.1f}% | "
+                         f"{100 * off['translation_within_1cm']:.1f}% | "
+                         f"{100 * off['rotation_within_10deg']:.1f}% | "
+                         f"{100 * off['gripper_accuracy_keyframe']:.1f}% |")
+    lines += ['', '| policy | training time | action loss (last 50 logs) '
               '| translation error median (cm) '
               '| rotation accuracy | gripper accuracy | forced-contact episodes |',
               '|---|---:|---:|---:|---:|---:|---:|']
@@ -328,4 +479,5 @@ def _to_json(config: LearningBenchConfig, outcomes: dict[str, PolicyOutcome]) ->
             'policies': {name: {'checkpoint': str(o.checkpoint), 'train_seconds': o.train_seconds,
                                 'final_logs': o.final_logs,
                                 'late_action_loss': o.late_action_loss, 'offline': o.offline,
+                                'success_vs_steps': list(o.curve),
                                 **o.results.to_dict()} for name, o in outcomes.items()}}

@@ -37,7 +37,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         'resumes. Defaults fit a 2-core CPU in about 2 hours; scale by flag on a GPU (e.g. '
         '--config paper --steps 100000 --episodes 25)')
     defaults = LearningBenchConfig()
-    learning.add_argument('--bags', type=Path, default=defaults.bags, help='demo bags folder')
+    learning.add_argument('--bags', type=Path, default=defaults.bags,
+                          help='demo bags folder (default: record --demos-per-task demos of '
+                               'every task into OUT/demos, once)')
+    learning.add_argument('--demos-per-task', type=int, default=defaults.demos_per_task,
+                          help='expert demos recorded per task when --bags is not given')
+    learning.add_argument('--generalization', nargs='*', default=list(defaults.generalization),
+                          help='generalization variants evaluated on seed 0')
+    learning.add_argument('--generalization-episodes', type=int,
+                          default=defaults.generalization_episodes,
+                          help='episodes per task for each generalization variant')
+    learning.add_argument('--curve-every', type=int, default=defaults.curve_every,
+                          help='success against steps: every N steps\' checkpoint')
+    learning.add_argument('--curve-episodes', type=int, default=defaults.curve_episodes,
+                          help='episodes per task for each curve point (0: no curve)')
     learning.add_argument('--config', default=defaults.model_config, help='model config')
     learning.add_argument('--tasks', nargs='+', default=[], help='tasks (default: all)')
     learning.add_argument('--steps', type=int, default=defaults.steps, help='training steps each')
@@ -72,6 +85,9 @@ def run_learning(args: argparse.Namespace) -> int:
         seeds=tuple(args.seeds), variants=tuple(args.variants), max_steps=args.max_steps,
         variations=args.variations,
         heldout_per_task=args.heldout_per_task, device=args.device,
+        demos_per_task=args.demos_per_task, generalization=tuple(args.generalization),
+        generalization_episodes=args.generalization_episodes, curve_every=args.curve_every,
+        curve_episodes=args.curve_episodes,
         progress=not args.no_progress)
     result = run_learning_bench(config, tuple(args.only))
     if result is None:

@@ -9,6 +9,7 @@ values, so a partial file is still exact, and
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -76,6 +77,10 @@ class RenderConfig:
     near: float = 0.1
     far: float = 4.0
     perturb: bool = True             # stratified jitter of uniform samples in training
+    # True: every ray's samples lie where it crosses the scene box (the only place the volume
+    # has features); False (paper, official): [near, far] for every ray, where about 80% of a
+    # 0.1-4.0 m interval lies outside a tabletop box and feeds the field nothing.
+    clip_to_scene: bool = False
 
     def __post_init__(self) -> None:
         _require(self.rays_per_step > 0 and self.num_coarse > 0,
@@ -132,13 +137,22 @@ class PerceiverConfig:
 
 @dataclass(frozen=True)
 class HeadsConfig:
-    """Q heads: translation over the grid; rotation, gripper and collision from pooled features."""
+    """Q heads: translation over the grid; rotation, gripper and collision from an MLP.
+
+    action_features 'global' (paper): the MLP reads global max pooling + spatial softmax of the
+    volume only. 'local': it also reads the volume's features at the translation voxel (the
+    label's voxel in training, the argmax at inference) and the proprioception (gripper, fingers,
+    step), so two keyframes of one scene at different places can have different rotations.
+    """
 
     rotation_bins: int = 72          # 360 / 5 degrees per axis
     mlp_hidden: int = 256
     fuse_channels: int = 0           # 0 = paper (one conv); official code: 128 (PerAct `final`)
+    action_features: str = 'global'  # 'global' (paper) | 'local' (module docstring)
 
     def __post_init__(self) -> None:
+        _require(self.action_features in ('global', 'local'),
+                 f"heads.action_features={self.action_features!r}: expected 'global' or 'local'")
         _require(self.rotation_bins > 0 and 360 % self.rotation_bins == 0,
                  f'heads.rotation_bins={self.rotation_bins}: expected a divisor of 360')
         _require(self.mlp_hidden > 0, f'heads.mlp_hidden={self.mlp_hidden}: expected > 0')
@@ -156,6 +170,10 @@ class LossConfig:
     action_weight: float = 1.0       # real cell: 0.1
     lambda_recon: float = 0.01       # real cell: 1.0
     lambda_feat: float = 0.01
+    # True: the teacher features are standardized per channel (mean/std of the training set,
+    # stored in the checkpoint) before the MSE. Unit-norm teacher vectors have a per-channel std
+    # of about 0.05, so their raw MSE gives the encoder almost no gradient.
+    standardize_features: bool = False
 
     def __post_init__(self) -> None:
         for name in ('action_weight', 'lambda_recon', 'lambda_feat'):
@@ -164,8 +182,18 @@ class LossConfig:
 
 @dataclass(frozen=True)
 class OptimConfig:
-    """LAMB with a constant learning rate (no schedule), as in the paper."""
+    """The optimizer and its schedule. Default: LAMB, constant learning rate (the paper).
 
+    'adamw' with a linear warmup and a cosine decay to final_lr_ratio * lr is the cpu config's:
+    LAMB moves every tensor by about lr * ||w|| per step, which at the few thousand steps a CPU
+    affords leaves the rotation and collision heads at their label-frequency floor.
+    """
+
+    optimizer: str = 'lamb'          # 'lamb' (paper, official) | 'adamw'
+    schedule: str = 'constant'       # 'constant' (paper) | 'cosine' (after warmup)
+    warmup_steps: int = 0            # linear ramp from 0 to lr over these steps
+    final_lr_ratio: float = 0.0      # cosine: the lr at the last step, as a fraction of lr
+    grad_clip_norm: float | None = None  # clip the global gradient norm (None: never)
     lr: float = 5e-4
     weight_decay: float = 1e-6
     betas: tuple[float, float] = (0.9, 0.999)
@@ -178,12 +206,47 @@ class OptimConfig:
     iterations: int = 100_000
 
     def __post_init__(self) -> None:
+        _require(self.optimizer in ('lamb', 'adamw'),
+                 f"optim.optimizer={self.optimizer!r}: expected 'lamb' or 'adamw'")
+        _require(self.schedule in ('constant', 'cosine'),
+                 f"optim.schedule={self.schedule!r}: expected 'constant' or 'cosine'")
+        _require(isinstance(self.warmup_steps, int) and self.warmup_steps >= 0,
+                 f'optim.warmup_steps={self.warmup_steps!r}: expected an integer >= 0')
+        _require(0.0 <= self.final_lr_ratio <= 1.0,
+                 f'optim.final_lr_ratio={self.final_lr_ratio}: expected in [0, 1]')
+        _require(self.grad_clip_norm is None or self.grad_clip_norm > 0,
+                 f'optim.grad_clip_norm={self.grad_clip_norm}: expected null or > 0')
         _require(self.lr > 0, f'optim.lr={self.lr}: expected > 0')
         _require(self.max_weight_norm is None or self.max_weight_norm > 0,
                  f'optim.max_weight_norm={self.max_weight_norm}: expected null or > 0')
         _require(all(0.0 <= b < 1.0 for b in self.betas), f'optim.betas={self.betas}: in [0, 1)')
         _require(self.batch_size > 0 and self.iterations > 0,
                  f'optim batch_size={self.batch_size}, iterations={self.iterations}: > 0')
+
+
+@dataclass(frozen=True)
+class AugmentConfig:
+    """Ranges of the training SE(3) augmentation (training/augment.py), per cell.
+
+    Default: PerAct's / the official code's (REFERENCE 4), for a 1 m RLBench box. A cell whose
+    layouts vary by a few cm and degrees wants ranges of that size: +-12.5 cm and +-45 deg on a
+    small demo set teach the policy scenes it will never see and not the ones it will.
+    """
+
+    translation_m: float = 0.125    # shift drawn from U(-t, t) on each of x, y, z
+    yaw_deg: float = 45.0           # rotation about base +z drawn from U(-yaw, yaw)
+    max_tries: int = 10             # draws until the keyframe stays in bounds (official: 10)
+
+    def __post_init__(self) -> None:
+        _require(isinstance(self.translation_m, (int, float)) and math.isfinite(self.translation_m)
+                 and self.translation_m >= 0,
+                 f'augment.translation_m={self.translation_m!r}: expected a finite number >= 0')
+        _require(isinstance(self.yaw_deg, (int, float)) and math.isfinite(self.yaw_deg)
+                 and 0 <= self.yaw_deg <= 180,
+                 f'augment.yaw_deg={self.yaw_deg!r}: expected a number in [0, 180]')
+        _require(isinstance(self.max_tries, int) and not isinstance(self.max_tries, bool)
+                 and self.max_tries >= 1,
+                 f'augment.max_tries={self.max_tries!r}: expected an integer >= 1')
 
 
 @dataclass(frozen=True)
@@ -200,6 +263,7 @@ class GNFactorConfig:
     heads: HeadsConfig = dataclasses.field(default_factory=HeadsConfig)
     loss: LossConfig = dataclasses.field(default_factory=LossConfig)
     optim: OptimConfig = dataclasses.field(default_factory=OptimConfig)
+    augment: AugmentConfig = dataclasses.field(default_factory=AugmentConfig)
     # Episode length in keyframes for the proprioception time channel; ONE value for training and
     # evaluation (the official code uses 15 and 25: a bug).
     episode_keyframes: int = 25
@@ -231,7 +295,7 @@ class GNFactorConfig:
 _SECTIONS: dict[str, type] = {
     'scene': SceneConfig, 'encoder': EncoderConfig, 'field': FieldConfig,
     'render': RenderConfig, 'perceiver': PerceiverConfig, 'heads': HeadsConfig,
-    'loss': LossConfig, 'optim': OptimConfig,
+    'loss': LossConfig, 'optim': OptimConfig, 'augment': AugmentConfig,
 }
 
 

@@ -5,6 +5,12 @@ one logit per voxel (B, X, Y, Z). Q_rot, Q_open and Q_collide share one MLP on [
 of u (B, C), 3D spatial softmax of u (B, 3 C)], Linear -> mlp_hidden -> ReLU -> Linear ->
 mlp_hidden -> ReLU -> Linear -> 3 R + 2 + 2 (PerAct's dense0, dense1, rot_grip_collision_ff).
 
+heads.action_features 'local' adds to the MLP's input the features of u at the translation
+voxel (B, C) and the proprioception (B, 4): global pooling alone gives every keyframe of one
+scene the same rotation (measured: one roll for every open_drawer sample, 65 degrees off). The
+voxel is the label's in training (teacher forcing, as the target is known) and the argmax of
+Q_trans at inference, so the two heads agree on where the gripper goes.
+
 heads.fuse_channels > 0 first applies PerAct's `final` block, u = ReLU(Conv3d k3 (u) -> fuse).
 The official GNFactor code has it (256 -> 128): at 100^3 that one conv is 1.8 TFLOP per sample,
 about 7x the rest of the network, so the paper's single conv (fuse_channels 0) is the default.
@@ -107,7 +113,7 @@ class TopVoxels:
 class QHeads(nn.Module):
     """Translation, rotation, gripper and collision Q heads on the fused volume (v, v_PT)."""
 
-    def __init__(self, config: HeadsConfig, *, in_channels: int) -> None:
+    def __init__(self, config: HeadsConfig, *, in_channels: int, proprio_dim: int = 4) -> None:
         super().__init__()
         if in_channels < 2:
             raise ValueError(f'QHeads in_channels={in_channels}: expected >= 2 (v and v_PT)')
@@ -119,13 +125,23 @@ class QHeads(nn.Module):
         self.translation = OneChannelConv3d(fused)
         hidden = config.mlp_hidden
         self.num_logits = 3 * config.rotation_bins + GRIPPER_CLASSES + COLLISION_CLASSES
+        self.local = config.action_features == 'local'
+        mlp_in = 4 * fused + (fused + proprio_dim if self.local else 0)
+        self.proprio_dim = proprio_dim
         self.mlp = nn.Sequential(
-            nn.Linear(4 * fused, hidden), nn.ReLU(),
+            nn.Linear(mlp_in, hidden), nn.ReLU(),
             nn.Linear(hidden, hidden), nn.ReLU(),
             nn.Linear(hidden, self.num_logits))
 
-    def forward(self, volume: torch.Tensor) -> QOutput:
-        """Map (v, v_PT) (B, C, X, Y, Z) to QOutput (translation (B, X, Y, Z), ...)."""
+    def forward(self, volume: torch.Tensor, proprio: torch.Tensor | None = None,
+                target_index: torch.Tensor | None = None,
+                voxel_mask: torch.Tensor | None = None) -> QOutput:
+        """Map (v, v_PT) (B, C, X, Y, Z) to QOutput (translation (B, X, Y, Z), ...).
+
+        'local' heads also take proprio (B, 4) and target_index (B, 3) int64, the voxel whose
+        features they read; None reads the argmax of the translation logits, restricted to
+        voxel_mask (X, Y, Z) bool when given.
+        """
         _check_volume('QHeads volume', volume, 5)
         if volume.shape[1] != self.in_channels:
             raise ValueError(f'QHeads volume channels {volume.shape[1]}: expected '
@@ -133,8 +149,21 @@ class QHeads(nn.Module):
         b = volume.shape[0]
         u = self.fuse(volume)                                         # (B, C_u, X, Y, Z)
         translation = self.translation(u).squeeze(1)                  # (B, X, Y, Z)
-        pooled = torch.cat([u.amax(dim=(2, 3, 4)), spatial_softmax_3d(u)], dim=1)  # (B, 4 C_u)
-        logits = self.mlp(pooled)                                     # (B, 3 R + 4)
+        parts = [u.amax(dim=(2, 3, 4)), spatial_softmax_3d(u)]        # (B, C_u), (B, 3 C_u)
+        if self.local:
+            if proprio is None or proprio.shape != (b, self.proprio_dim):
+                raise ValueError(f"'local' QHeads need proprio ({b}, {self.proprio_dim}); got "
+                                 f'{None if proprio is None else tuple(proprio.shape)}')
+            if target_index is None:
+                masked = translation if voxel_mask is None else translation.masked_fill(
+                    ~voxel_mask, float('-inf'))
+                target_index = translation_argmax(masked.detach())   # (B, 3)
+            if target_index.shape != (b, 3):
+                raise ValueError(f'target_index shape {tuple(target_index.shape)}: expected '
+                                 f'({b}, 3)')
+            x, y, z = target_index.long().unbind(dim=1)               # (B,) each
+            parts += [u[torch.arange(b, device=u.device), :, x, y, z], proprio.to(u.dtype)]
+        logits = self.mlp(torch.cat(parts, dim=1))                    # (B, 3 R + 4)
         bins = self.config.rotation_bins
         rotation = logits[:, :3 * bins].reshape(b, 3, bins)           # (B, 3, R)
         gripper = logits[:, 3 * bins:3 * bins + GRIPPER_CLASSES]      # (B, 2)

@@ -94,8 +94,29 @@ class Lamb(Optimizer):
         return loss
 
 
-def build_optimizer(parameters: Iterable[torch.Tensor], config: OptimConfig) -> Lamb:
-    """The training optimizer exactly as the config says (paper LAMB or the official variant)."""
+def build_optimizer(parameters: Iterable[torch.Tensor],
+                    config: OptimConfig) -> torch.optim.Optimizer:
+    """The training optimizer exactly as the config says: LAMB (paper or official) or AdamW."""
+    if config.optimizer == 'adamw':
+        return torch.optim.AdamW(parameters, lr=config.lr, betas=config.betas, eps=config.eps,
+                                 weight_decay=config.weight_decay)
     return Lamb(parameters, lr=config.lr, betas=config.betas, eps=config.eps,
                 weight_decay=config.weight_decay, bias_correction=config.bias_correction,
                 max_weight_norm=config.max_weight_norm)
+
+
+def learning_rate(config: OptimConfig, step: int, total_steps: int) -> float:
+    """The lr of update `step` (1-based) of `total_steps`: warmup, then constant or cosine.
+
+    A pure function of the step, so a resumed run continues the same schedule.
+    """
+    if step < 1 or total_steps < 1:
+        raise ValueError(f'learning_rate step={step}, total_steps={total_steps}: expected >= 1')
+    if config.warmup_steps and step <= config.warmup_steps:
+        return config.lr * step / config.warmup_steps
+    if config.schedule == 'constant':
+        return config.lr
+    span = max(1, total_steps - config.warmup_steps)
+    progress = min(1.0, (step - config.warmup_steps) / span)
+    floor = config.final_lr_ratio * config.lr
+    return floor + (config.lr - floor) * 0.5 * (1.0 + math.cos(math.pi * progress))

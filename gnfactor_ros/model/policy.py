@@ -59,11 +59,25 @@ class GNFactorPolicy(nn.Module):
         self.perceiver = PerceiverIO(config.perceiver, volume_channels=volume_channels,
                                      voxel_size=scene.voxel_size)
         self.heads = QHeads(config.heads,
-                            in_channels=volume_channels + config.perceiver.out_channels)
+                            in_channels=volume_channels + config.perceiver.out_channels,
+                            proprio_dim=config.perceiver.proprio_dim)
         self.renderer: NeuralRenderer | None = None
         if config.use_neural_field:
             field = NeuralFeatureField(config.field, volume_channels=volume_channels)
             self.renderer = NeuralRenderer(field=field, config=config.render)
+            if config.loss.standardize_features:
+                # The training set's per-channel teacher statistics (set_feature_statistics);
+                # they travel in the checkpoint so a render can be mapped back to the teacher's.
+                features = config.field.feature_dim
+                self.register_buffer('feature_mean', torch.zeros(features))
+                self.register_buffer('feature_std', torch.ones(features))
+        # Voxels a keyframe may be sent to (scene.keyframe_min/max); rebuilt from the config,
+        # so not in the state dict.
+        self.register_buffer('keyframe_mask', torch.from_numpy(scene.keyframe_voxel_mask()),
+                             persistent=False)
+        # Set by the trainer on logging steps: forward() then also measures the field's share of
+        # the gradient reaching the volume v (two extra partial backward passes).
+        self.measure_field_share = False
         self.register_buffer('bounds_min', torch.tensor(scene.bounds_min, dtype=torch.float32))
         self.register_buffer('bounds_max', torch.tensor(scene.bounds_max, dtype=torch.float32))
         self.action_coder = ActionCoder(scene, rotation_bins=config.heads.rotation_bins)
@@ -78,12 +92,37 @@ class GNFactorPolicy(nn.Module):
         self._step = 0
 
     def encode_and_act(self, grid: torch.Tensor, proprio: torch.Tensor,
-                       lang_tokens: torch.Tensor, lang_mask: torch.Tensor | None) -> PolicyOutput:
-        """grid (B, 10, N, N, N), proprio (B, 4), lang (B, L, D) -> Q values and the volume v."""
+                       lang_tokens: torch.Tensor, lang_mask: torch.Tensor | None,
+                       target_index: torch.Tensor | None = None) -> PolicyOutput:
+        """grid (B, 10, N, N, N), proprio (B, 4), lang (B, L, D) -> Q values and the volume v.
+
+        target_index (B, 3): the voxel 'local' heads read (training: the label's); None: the
+        argmax of Q_trans among the voxels a keyframe may be sent to.
+        """
         volume = self.encoder(grid)                                        # (B, C_v, N, N, N)
         v_pt = self.perceiver(volume, proprio, lang_tokens, lang_mask)     # (B, C_pt, N, N, N)
-        q = self.heads(torch.cat([volume, v_pt], dim=1))                   # skip connection
+        q = self.heads(torch.cat([volume, v_pt], dim=1), proprio,          # skip connection
+                       target_index=target_index, voxel_mask=self.keyframe_mask)
         return PolicyOutput(q=q, volume=volume)
+
+    @torch.no_grad()
+    def set_feature_statistics(self, mean: torch.Tensor, std: torch.Tensor) -> None:
+        """Per-channel teacher feature mean and std (F,) the field's targets are scaled by."""
+        if not hasattr(self, 'feature_mean'):
+            raise RuntimeError('set_feature_statistics needs a field with '
+                               'loss.standardize_features')
+        features = self.feature_mean.shape[0]
+        if mean.shape != (features,) or std.shape != (features,) or not (std > 0).all():
+            raise ValueError(f'feature statistics mean {tuple(mean.shape)}, std '
+                             f'{tuple(std.shape)}: expected ({features},) each with std > 0')
+        self.feature_mean.copy_(mean)
+        self.feature_std.copy_(std)
+
+    def _feature_targets(self, features: torch.Tensor) -> torch.Tensor:
+        """Teacher features (B, R, F) as the field is trained on them (standardized or raw)."""
+        if not hasattr(self, 'feature_mean'):
+            return features
+        return (features - self.feature_mean) / self.feature_std
 
     def field_language(self, lang_tokens: torch.Tensor,
                        lang_mask: torch.Tensor | None) -> torch.Tensor | None:
@@ -118,22 +157,28 @@ class GNFactorPolicy(nn.Module):
         if missing:
             raise KeyError(f'training batch lacks {missing}; it has {sorted(batch)}')
         out = self.encode_and_act(batch[BatchKey.GRID], batch[BatchKey.PROPRIO],
-                                  batch[BatchKey.LANG_TOKENS], batch.get(BatchKey.LANG_MASK))
+                                  batch[BatchKey.LANG_TOKENS], batch.get(BatchKey.LANG_MASK),
+                                  target_index=batch[BatchKey.TRANSLATION_INDEX])
         targets = [batch[k] for k in BatchKey.ACTION_KEYS]
         act = action_loss(out.q, *targets)
         loss_cfg = self.config.loss
-        loss = loss_cfg.action_weight * act.total
+        action_term = loss_cfg.action_weight * act.total
+        loss = action_term
         logs = {'loss_translation': act.translation.item(), 'loss_rotation': act.rotation.item(),
                 'loss_gripper': act.gripper.item(), 'loss_collision': act.collision.item(),
                 'loss_action': act.total.item(), **action_accuracy(out.q, *targets)}
         if self.renderer is not None:
             passes = self.render(out.volume, batch)
             recon = reconstruction_loss(passes, batch[BatchKey.RAY_RGB],
-                                        batch[BatchKey.RAY_FEATURE])
+                                        self._feature_targets(batch[BatchKey.RAY_FEATURE]))
             recon_total = recon.total(loss_cfg.lambda_feat)
-            loss = loss + loss_cfg.lambda_recon * recon_total
+            recon_term = loss_cfg.lambda_recon * recon_total
+            loss = loss + recon_term
             logs.update({'loss_rgb': recon.rgb.item(), 'loss_feature': recon.feature.item(),
                          'loss_recon': recon_total.item(), 'psnr': recon.psnr.item()})
+            if self.measure_field_share and torch.is_grad_enabled():
+                logs['field_grad_share'] = field_gradient_share(action_term, recon_term,
+                                                                out.volume)
         logs['loss'] = loss.item()
         return loss, logs
 
@@ -151,14 +196,16 @@ class GNFactorPolicy(nn.Module):
                                   obs.lang_tokens[None].to(self.device),
                                   obs.lang_mask[None].to(self.device))
         q = out.q
+        # Only voxels a keyframe may be sent to compete (the heads read the same argmax).
+        translation = q.translation.masked_fill(~self.keyframe_mask, float('-inf'))
         discrete = DiscreteAction(
-            translation_index=translation_argmax(q.translation)[0].cpu().numpy(),
+            translation_index=translation_argmax(translation)[0].cpu().numpy(),
             rotation_index=q.rotation.argmax(dim=2)[0].cpu().numpy(),
             gripper_open=int(q.gripper.argmax(dim=1)[0]),
             ignore_collision=int(q.collision.argmax(dim=1)[0]))
         action = self.action_coder.decode(discrete)
-        probabilities = torch.softmax(q.translation.flatten(1), dim=1)      # (1, N^3)
-        best = top_voxels(probabilities.reshape(q.translation.shape), top_k)
+        probabilities = torch.softmax(translation.flatten(1), dim=1)        # (1, N^3)
+        best = top_voxels(probabilities.reshape(translation.shape), top_k)
         resolution = np.asarray(self.config.scene.resolution)
         centres = np.asarray(self.config.scene.bounds_min) + resolution * (
             best.indices[0].cpu().numpy() + 0.5)                         # (k, 3)
@@ -168,3 +215,13 @@ class GNFactorPolicy(nn.Module):
                                  ignore_collision=action.ignore_collision, discrete=discrete,
                                  step=step, top_voxel_centres=centres,
                                  top_voxel_scores=best.values[0].cpu().numpy())
+
+
+def field_gradient_share(action_term: torch.Tensor, recon_term: torch.Tensor,
+                         volume: torch.Tensor) -> float:
+    """||dL_recon/dv|| / (||dL_action/dv|| + ||dL_recon/dv||): the field's share of the
+    gradient the two objectives send into the shared volume v (the encoder's output)."""
+    action_grad, = torch.autograd.grad(action_term, volume, retain_graph=True)
+    recon_grad, = torch.autograd.grad(recon_term, volume, retain_graph=True)
+    a, r = float(action_grad.norm()), float(recon_grad.norm())
+    return r / (a + r) if a + r > 0 else 0.0

@@ -148,9 +148,20 @@ class NeuralRenderer(nn.Module):
         batch, num_rays = rays.origins.shape[:2]
         perturb = self.training and cfg.perturb
         dtype, device = rays.origins.dtype, rays.origins.device
-        t_coarse = uniform_samples(cfg.near, cfg.far, cfg.num_coarse, (batch, num_rays),
-                                   perturb=perturb, device=device, generator=generator,
-                                   dtype=dtype)                                 # (B, R, Sc)
+        interval = (ray_box_interval(rays, bounds_min, bounds_max, cfg.near, cfg.far)
+                    if cfg.clip_to_scene else None)
+
+        def uniform(num: int) -> torch.Tensor:                                  # (B, R, num)
+            if interval is None:
+                return uniform_samples(cfg.near, cfg.far, num, (batch, num_rays),
+                                       perturb=perturb, device=device, generator=generator,
+                                       dtype=dtype)
+            unit = uniform_samples(0.0, 1.0, num, (batch, num_rays), perturb=perturb,
+                                   device=device, generator=generator, dtype=dtype)
+            near, far = interval
+            return near.unsqueeze(-1) + (far - near).unsqueeze(-1) * unit
+
+        t_coarse = uniform(cfg.num_coarse)                                      # (B, R, Sc)
         coarse = self._render(volume, rays, t_coarse, bounds_min, bounds_max, language)
         if cfg.num_fine == 0:
             return RenderPasses(coarse=coarse, fine=None)
@@ -162,9 +173,7 @@ class NeuralRenderer(nn.Module):
                                                 generator=generator))          # (B, R, Sd)
         if cfg.num_fine_extra > 0:
             if cfg.fine_extra == 'uniform':
-                extra = uniform_samples(cfg.near, cfg.far, cfg.num_fine_extra,
-                                        (batch, num_rays), perturb=perturb, device=device,
-                                        generator=generator, dtype=dtype)      # (B, R, Se)
+                extra = uniform(cfg.num_fine_extra)                             # (B, R, Se)
             else:
                 extra = importance_samples(t_coarse, coarse.weights, cfg.num_fine_extra,
                                            perturb=perturb, generator=generator)
@@ -172,3 +181,23 @@ class NeuralRenderer(nn.Module):
         t_fine = merge_samples(*samples)                                        # (B, R, Sc+Sf)
         fine = self._render(volume, rays, t_fine, bounds_min, bounds_max, language)
         return RenderPasses(coarse=coarse, fine=fine)
+
+
+def ray_box_interval(rays: Rays, bounds_min: Bounds, bounds_max: Bounds, near: float,
+                     far: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Where each ray crosses the scene box, within [near, far]: t_near, t_far (B, R) each.
+
+    Slab test per axis. A ray that misses the box keeps [near, far] (its pixel shows something
+    outside the box, which no sample inside could render anyway).
+    """
+    lo = torch.as_tensor(bounds_min, dtype=rays.origins.dtype, device=rays.origins.device)
+    hi = torch.as_tensor(bounds_max, dtype=rays.origins.dtype, device=rays.origins.device)
+    direction = rays.directions
+    safe = torch.where(direction.abs() < 1e-9, torch.full_like(direction, 1e-9), direction)
+    t0 = (lo - rays.origins) / safe                                     # (B, R, 3)
+    t1 = (hi - rays.origins) / safe
+    t_enter = torch.minimum(t0, t1).amax(dim=-1).clamp_min(near)        # (B, R)
+    t_exit = torch.maximum(t0, t1).amin(dim=-1).clamp_max(far)
+    hit = t_exit > t_enter
+    return (torch.where(hit, t_enter, torch.full_like(t_enter, near)),
+            torch.where(hit, t_exit, torch.full_like(t_exit, far)))

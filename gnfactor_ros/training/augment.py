@@ -22,35 +22,15 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from gnfactor_ros.core import rotation
-from gnfactor_ros.core.scene import SceneConfig, require
+from gnfactor_ros.core.scene import SceneConfig
+from gnfactor_ros.model.config import AugmentConfig  # noqa: F401 - re-exported
 from gnfactor_ros.training.sample import RawSample
 
 LOG = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class AugmentConfig:
-    """Ranges of the random rigid motion (REFERENCE 4) and how often to redraw it."""
-
-    translation_m: float = 0.125    # shift drawn from U(-t, t) on each of x, y, z
-    yaw_deg: float = 45.0           # rotation about base +z drawn from U(-yaw, yaw)
-    max_tries: int = 10             # draws until the keyframe stays in bounds (official: 10)
-
-    def __post_init__(self) -> None:
-        require(isinstance(self.translation_m, (int, float)) and math.isfinite(self.translation_m)
-                and self.translation_m >= 0,
-                f'augment.translation_m={self.translation_m!r}: expected a finite number >= 0')
-        require(isinstance(self.yaw_deg, (int, float)) and math.isfinite(self.yaw_deg)
-                and 0 <= self.yaw_deg <= 180,
-                f'augment.yaw_deg={self.yaw_deg!r}: expected a number in [0, 180]')
-        require(isinstance(self.max_tries, int) and not isinstance(self.max_tries, bool)
-                and self.max_tries >= 1,
-                f'augment.max_tries={self.max_tries!r}: expected an integer >= 1')
 
 
 def scene_centre(scene: SceneConfig) -> np.ndarray:
@@ -109,8 +89,11 @@ def transform_pose(transform: np.ndarray, position: np.ndarray,
 
 
 def _in_bounds(position: np.ndarray, scene: SceneConfig) -> bool:
-    # Inclusive on both faces, as ActionCoder.encode's in_bounds.
+    # Inclusive on both faces, as ActionCoder.encode's in_bounds; inside the keyframe box too
+    # when the scene has one (a label the policy may never predict teaches nothing).
     lo, hi = np.asarray(scene.bounds_min), np.asarray(scene.bounds_max)
+    if scene.keyframe_min is not None:
+        lo, hi = np.maximum(lo, scene.keyframe_min), np.minimum(hi, scene.keyframe_max)
     return bool(((position >= lo) & (position <= hi)).all())
 
 

@@ -83,6 +83,35 @@ class TrainingDataset(torch.utils.data.Dataset):
             raise ValueError(f'dataset cache {cache.directory}: no samples'
                              + (' with target views' if keep else ''))
 
+    def feature_statistics(self, max_views: int = 64) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per-channel mean and std (F,) float32 of the teacher features over the training set.
+
+        Over up to max_views target views spread evenly over the samples (deterministic);
+        std is floored at 1e-3 so a constant channel does not blow up. Computed once.
+        """
+        if getattr(self, '_feature_statistics', None) is None:
+            views = [(i, v) for i in self.indices
+                     for v in range(len(self.cache.entry(i)['views']))]
+            if not views:
+                raise ValueError(f'dataset cache {self.cache.directory}: no target views, so no '
+                                 'teacher feature statistics')
+            chosen = [views[k] for k in np.unique(np.linspace(0, len(views) - 1, max_views)
+                                                  .round().astype(int))]
+            total = total_sq = None
+            count = 0
+            for index, view in chosen:
+                features = self.cache.load(index, views=[view]).views.features
+                flat = features.reshape(-1, features.shape[-1]).astype(np.float64)  # (h w, F)
+                total = flat.sum(0) if total is None else total + flat.sum(0)
+                squares = (flat ** 2).sum(0)
+                total_sq = squares if total_sq is None else total_sq + squares
+                count += flat.shape[0]
+            mean = total / count
+            std = np.sqrt(np.maximum(total_sq / count - mean ** 2, 0.0))
+            self._feature_statistics = (torch.from_numpy(mean).float(),
+                                        torch.from_numpy(np.maximum(std, 1e-3)).float())
+        return self._feature_statistics
+
     def set_epoch(self, epoch: int) -> None:
         """Items of the next epoch draw from (seed, index, epoch)."""
         self.epoch = int(epoch)

@@ -336,6 +336,7 @@ def offline_metrics(predictor, bags: Sequence[Path], *, coder: ActionCoder | Non
     bags = [Path(b) for b in bags]
     demos = [demo_episode(bag) for bag in bags]
     scorer = ReplayScorer(demos, coder)
+    pairs: list[tuple[ContinuousAction, object]] = []
     for index, (bag, demo) in enumerate(tqdm(list(zip(bags, demos)), desc='offline bags',
                                              disable=not progress)):
         scorer.on_bag_status({'state': 'playing', 'index': index})
@@ -343,6 +344,7 @@ def offline_metrics(predictor, bags: Sequence[Path], *, coder: ActionCoder | Non
             predictor.reset(demo.instruction)
         for query in bag_queries(bag, demo):
             action = predictor.predict(query)
+            pairs.append((action, demo.steps[query.step]))
             scorer.on_keyframe(KeyframeCommand(
                 index, query.step, np.asarray(action.position, dtype=np.float64),
                 np.asarray(action.quaternion_xyzw, dtype=np.float64),
@@ -350,4 +352,31 @@ def offline_metrics(predictor, bags: Sequence[Path], *, coder: ActionCoder | Non
     summary = scorer.summary()
     errors = [s.translation_cm for s in scorer.scores.values()]
     summary['all']['translation_cm_mean'] = round(float(np.mean(errors)), 2) if errors else None
+    summary['all'].update(keyframe_precision(pairs, coder))
     return summary
+
+
+def keyframe_precision(pairs: Sequence[tuple[ContinuousAction, object]],
+                       coder: ActionCoder) -> dict:
+    """The per-keyframe metrics that predict closed-loop success (issue 12's audit: 1 cm of
+    translation noise costs 29 points of success, 20 deg of yaw 4): fractions of predictions
+    (action, target step with position / quaternion_xyzw / gripper_open) with the exact
+    translation voxel, translation within 1 cm, rotation within 10 deg, the right gripper."""
+    from gnfactor_ros.core.rotation import quaternion_angular_distance
+    if not pairs:
+        return {}
+    voxel, within_cm, within_deg, gripper = [], [], [], []
+    for action, target in pairs:
+        predicted = coder.encode(np.asarray(action.position), np.asarray(action.quaternion_xyzw),
+                                 bool(action.gripper_open), False)
+        expected = coder.encode(np.asarray(target.position), np.asarray(target.quaternion_xyzw),
+                                bool(target.gripper_open), False)
+        voxel.append(np.array_equal(predicted.translation_index, expected.translation_index))
+        within_cm.append(np.linalg.norm(np.asarray(action.position) - target.position) <= 0.01)
+        within_deg.append(np.degrees(quaternion_angular_distance(
+            np.asarray(action.quaternion_xyzw), np.asarray(target.quaternion_xyzw))) <= 10.0)
+        gripper.append(bool(action.gripper_open) == bool(target.gripper_open))
+    return {'translation_voxel_accuracy': round(float(np.mean(voxel)), 3),
+            'translation_within_1cm': round(float(np.mean(within_cm)), 3),
+            'rotation_within_10deg': round(float(np.mean(within_deg)), 3),
+            'gripper_accuracy_keyframe': round(float(np.mean(gripper)), 3)}

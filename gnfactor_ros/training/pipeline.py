@@ -12,7 +12,7 @@ from pathlib import Path
 import torch
 
 from gnfactor_ros.training import distributed
-from gnfactor_ros.training.augment import AugmentConfig, augment_sample
+from gnfactor_ros.training.augment import augment_sample
 from gnfactor_ros.training.dataset import build_dataset, DatasetConfig, TrainingDataset
 from gnfactor_ros.training.trainer import train, TrainConfig, TrainResult
 
@@ -33,10 +33,10 @@ def train_from_bags(config: TrainConfig, bags: Path, cache_dir: Path,
     if not context.is_main:
         cache = build_dataset(bags, cache_dir, dataset_config, progress=False)
     device = context.device if context.device.type == 'cuda' else torch.device('cpu')
-    scene = config.model_config.scene
+    scene, ranges = config.model_config.scene, config.model_config.augment
 
     def shift(sample, rng):  # noqa: ANN001, ANN202 - the dataset's Augment callable
-        return augment_sample(sample, rng, AugmentConfig(), scene)
+        return augment_sample(sample, rng, ranges, scene)
 
     policy_model = config.policy_config              # no rays for the baseline
     dataset = TrainingDataset(cache, policy_model, augment=shift if config.augment else None,

@@ -26,7 +26,7 @@ from tqdm import tqdm
 
 from gnfactor_ros.model.checkpoint import read_checkpoint, save_checkpoint
 from gnfactor_ros.model.config import GNFactorConfig
-from gnfactor_ros.model.lamb import build_optimizer
+from gnfactor_ros.model.lamb import build_optimizer, learning_rate
 from gnfactor_ros.model.policy import GNFactorPolicy
 from gnfactor_ros.training import distributed as dist_utils
 from gnfactor_ros.training.logs import CsvLog, plot_curves, render_view, save_render
@@ -214,7 +214,16 @@ def train(config: TrainConfig, dataset: Any, *, resume: bool = True,
     device, main = context.device, context.is_main
     torch.manual_seed(config.seed)                          # the same initial weights everywhere
     policy = GNFactorPolicy(config.policy_config).to(device)
-    optimizer = build_optimizer(policy.parameters(), config.policy_config.optim)
+    optim_config = config.policy_config.optim
+    optimizer = build_optimizer(policy.parameters(), optim_config)
+    statistics = _dataset_attr(dataset, 'feature_statistics', None)
+    if hasattr(policy, 'feature_mean'):
+        if statistics is None:
+            logger.warning('loss.standardize_features: the dataset gives no teacher feature '
+                           'statistics (TrainingDataset.feature_statistics); training on raw '
+                           'features (mean 0, std 1)')
+        else:
+            policy.set_feature_statistics(*(t.to(device) for t in statistics()))
     manifest_hash = str(_dataset_attr(dataset, 'manifest_hash', ''))
     checkpoints = config.out / 'checkpoints'
     last = checkpoints / 'last.pt'
@@ -240,13 +249,21 @@ def train(config: TrainConfig, dataset: Any, *, resume: bool = True,
                             step, device)
         seed_everything(derive_seed(config.seed, step, context.rank, 2))
         model.train()
+        log_now = step % config.log_every == 0 or step == config.steps
+        policy.measure_field_share = log_now and policy.renderer is not None
+        lr = learning_rate(optim_config, step, config.steps)
+        for group in optimizer.param_groups:
+            group['lr'] = lr
         logs = compute_gradients(model, batch)
+        if optim_config.grad_clip_norm is not None:
+            logs['grad_norm'] = float(torch.nn.utils.clip_grad_norm_(
+                policy.parameters(), optim_config.grad_clip_norm))
         optimizer.step()
         bar.set_postfix({k: f'{logs[k]:.3g}' for k in ('loss', 'loss_action', 'loss_recon',
                                                        'psnr') if k in logs})
         render_now = (target is not None and config.render_every
                       and (step % config.render_every == 0 or step == config.steps))
-        if step % config.log_every == 0 or step == config.steps or render_now:
+        if log_now or render_now:
             logs = dist_utils.mean_over_ranks(logs, context)
             if main:
                 row = {'step': step, **logs, 'lr': optimizer.param_groups[0]['lr'],

@@ -1,0 +1,75 @@
+"""The cpu config as shipped (AdamW + warmup + cosine, 'local' heads, the field with
+standardized teacher features) fits a small REAL set: demo bags -> dataset cache -> the trainer
+-> the policy's own select_action on every training sample.
+
+Two shipped bags (open_drawer and turn_tap: 10 keyframe steps, different rotations within one
+scene, gripper changes), no augmentation. The paper's LAMB reached 57% translation and 33%
+rotation on such a set at step 200 (issue 12); the cpu optimizer and heads must reach >= 95% on
+translation voxel, all three rotation bins and the gripper.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from gnfactor_ros.core.action_coding import ActionCoder
+from gnfactor_ros.model.batch import PolicyObservation
+from gnfactor_ros.model.checkpoint import load_checkpoint, read_checkpoint
+from gnfactor_ros.model.config import load_config
+from gnfactor_ros.training.dataset import build_dataset, DatasetConfig, TrainingDataset
+from gnfactor_ros.training.trainer import train, TrainConfig
+
+BAGS = [Path(__file__).resolve().parents[1] / 'bags' / name
+        for name in ('open_drawer_v00_s0000', 'turn_tap_v00_s0000')]
+STEPS = 240
+
+
+@pytest.fixture(scope='module')
+def fitted(tmp_path_factory):
+    root = tmp_path_factory.mktemp('fit')
+    cache = build_dataset(BAGS, root / 'cache', DatasetConfig(), progress=False)
+    model = load_config('cpu')
+    dataset = TrainingDataset(cache, model, augment=None, seed=0)
+    config = TrainConfig(model_config=model, out=root / 'run', steps=STEPS, augment=False,
+                         checkpoint_every=STEPS, render_every=0, log_every=20)
+    result = train(config, dataset, progress=False)
+    return cache, dataset, result
+
+
+def test_cpu_config_fits_a_small_real_set(fitted):
+    cache, dataset, result = fitted
+    policy, _ = load_checkpoint(result.checkpoint)
+    coder = ActionCoder(policy.config.scene, rotation_bins=policy.config.heads.rotation_bins)
+    hits = {'translation': [], 'rotation': [], 'gripper': []}
+    for index in range(len(dataset)):
+        sample = cache.load(dataset.indices[index], views=[])
+        item = dataset[index]
+        prediction = policy.select_action(PolicyObservation(
+            grid=item['grid'], lang_tokens=item['lang_tokens'], lang_mask=item['lang_mask'],
+            gripper_open=sample.gripper_open, finger_positions=sample.finger_positions,
+            step=sample.step))
+        label = coder.encode(sample.keyframe_position, sample.keyframe_quaternion,
+                             sample.keyframe_gripper_open, sample.keyframe_ignore_collision)
+        discrete = prediction.discrete
+        hits['translation'].append(np.array_equal(discrete.translation_index,
+                                                  label.translation_index))
+        hits['rotation'].append(np.array_equal(discrete.rotation_index, label.rotation_index))
+        hits['gripper'].append(discrete.gripper_open == label.gripper_open)
+    accuracy = {k: float(np.mean(v)) for k, v in hits.items()}
+    assert len(dataset) >= 10
+    assert all(a >= 0.95 for a in accuracy.values()), (accuracy, result.logs)
+
+
+def test_training_logs_the_field_share_and_stores_feature_statistics(fitted):
+    _, dataset, result = fitted
+    share = result.logs['field_grad_share']
+    assert 0.0 < share < 1.0, result.logs
+    payload = read_checkpoint(result.checkpoint)
+    mean, std = dataset.feature_statistics()
+    assert torch.allclose(payload['model']['feature_mean'], mean)
+    assert torch.allclose(payload['model']['feature_std'], std)
+    # Unit-norm teacher vectors: a per-channel std far below 1, which standardizing undoes.
+    assert float(std.median()) < 0.2
+    assert result.logs['lr'] < load_config('cpu').optim.lr      # cosine-decayed at the end
