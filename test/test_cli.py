@@ -47,6 +47,7 @@ def test_bench_quick_runs_every_group(tmp_path, capsys):
     for group in ('voxelizer', 'attention', 'policy forward', 'training step'):
         assert f'| {group} |' in table, group
     assert 'plain reference' in table and 'einsum attention' in table
+    assert 'autograd through 27 slices (previous)' in table          # the Q_trans head row
     assert re.search(r'\| [\d.]+x \|', table)
 
 

@@ -100,7 +100,7 @@ def test_grid_of_other_bounds_or_size_is_a_mismatch(bag_cloud):
     msg = clouds.grid_to_cloud(Voxelizer(shifted).voxelize(*bag_cloud).grid, shifted, 0)
     with pytest.raises(Rejected, match='do not contain their mean point') as error:
         clouds.cloud_to_grid(msg, scene)
-    assert error.value.cause == 'grid_mismatch' and '0.05' in str(error.value)
+    assert error.value.cause == 'grid_mismatch' and f'({scene.bounds_min[0]}, ' in str(error.value)
     finer = dataclasses.replace(scene, voxel_size=80)
     msg = clouds.grid_to_cloud(Voxelizer(finer).voxelize(*bag_cloud).grid, finer, 0)
     with pytest.raises(Rejected, match='N=40') as error:

@@ -1,9 +1,12 @@
 """`gnfactor launch` as a user runs it: the console script, real node processes, real DDS."""
 
+import fcntl
 import os
+import pty
 import signal
 import subprocess
 import sys
+import termios
 import time
 from pathlib import Path
 
@@ -13,6 +16,9 @@ import yaml
 from ros_probe import private_domain_id
 
 GNFACTOR = str(Path(sys.executable).parent / 'gnfactor')
+# The signal tests are about processes, not the model: an untrained policy starts the same
+# node whatever the shipped checkpoint's state (it is retrained when the cpu config changes).
+UNTRAINED = ('--set', "policy.checkpoint=''")
 
 
 def _launch(tmp_path, *args):
@@ -24,8 +30,56 @@ def _launch(tmp_path, *args):
 
 
 def _pids_alive(pids):
-    return [pid for pid in pids if os.path.exists(f'/proc/{pid}') and
-            'zombie' not in open(f'/proc/{pid}/status').read().lower()]
+    alive = []
+    for pid in pids:
+        try:
+            status = Path(f'/proc/{pid}/status').read_text()
+        except OSError:                   # gone (between the listing and the read, too)
+            continue
+        if 'zombie' not in status.lower():
+            alive.append(pid)
+    return alive
+
+
+def _wait_until_ready(readline, lines, nodes=5):
+    """Read the launch's output until all `nodes` started and the policy is ready; their pids.
+
+    The policy loads the shipped checkpoint and MiniLM: on a loaded machine that can take
+    longer than any fixed sleep, so wait for its line.
+    """
+    pids = []
+    deadline = time.monotonic() + 120
+    while len(pids) < nodes and time.monotonic() < deadline:
+        line = readline()
+        lines.append(line)
+        if '[launch] started' in line:
+            pids.append(int(line.rsplit('pid ', 1)[1].rstrip(')\n')))
+    assert len(pids) == nodes, ''.join(lines)
+    while time.monotonic() < deadline + 60 and not any('policy ready' in x for x in lines):
+        line = readline()
+        if not line:
+            break
+        lines.append(line)
+    assert any('policy ready' in x for x in lines), ''.join(lines)[-4000:]
+    time.sleep(1.0)
+    assert len(_pids_alive(pids)) == nodes, ''.join(lines)
+    return pids
+
+
+def _wait_gone(pids, timeout_s):
+    deadline = time.monotonic() + timeout_s
+    while _pids_alive(pids) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    return _pids_alive(pids)
+
+
+def _kill_leftovers(pids):
+    """A failed test must not leave nodes running on the machine."""
+    for pid in _pids_alive(pids):
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
 
 
 def test_replay_of_one_bag_ends_by_itself_with_a_summary(tmp_path):
@@ -59,20 +113,8 @@ def test_a_node_that_dies_is_reported_and_stops_the_run(tmp_path):
 
 def test_ctrl_c_stops_every_node_cleanly(tmp_path):
     launch = _launch(tmp_path, 'real')
-    lines, pids = [], []
-    deadline = time.monotonic() + 60
-    while len(pids) < 5 and time.monotonic() < deadline:
-        line = launch.stdout.readline()
-        lines.append(line)
-        if '[launch] started' in line:
-            pids.append(int(line.rsplit('pid ', 1)[1].rstrip(')\n')))
-    assert len(pids) == 5, ''.join(lines)
-    # Ctrl-C once the policy is up (it loads the shipped checkpoint and MiniLM; on a loaded
-    # machine that can take longer than a fixed sleep).
-    while time.monotonic() < deadline + 60 and not any('policy ready' in x for x in lines):
-        lines.append(launch.stdout.readline())
-    time.sleep(1.0)
-    assert len(_pids_alive(pids)) == 5, ''.join(lines)
+    lines = []
+    pids = _wait_until_ready(launch.stdout.readline, lines)
     os.killpg(launch.pid, signal.SIGINT)                 # Ctrl-C in the terminal
     try:
         output = ''.join(lines) + launch.communicate(timeout=60)[0]
@@ -86,6 +128,78 @@ def test_ctrl_c_stops_every_node_cleanly(tmp_path):
     assert 'interrupted (Ctrl-C): stopping all nodes' in output
     assert _pids_alive(pids) == [], output[-3000:]
     assert 'Traceback' not in output.split('interrupted (Ctrl-C)')[0], output[-3000:]
+
+
+def test_sigterm_stops_every_node_cleanly(tmp_path):
+    # `kill PID`, systemd or a supervisor: the launcher alone gets it, not its process group.
+    launch = _launch(tmp_path, 'real', *UNTRAINED)
+    lines, pids = [], []
+    try:
+        pids = _wait_until_ready(launch.stdout.readline, lines)
+        launch.send_signal(signal.SIGTERM)
+        try:
+            output = ''.join(lines) + launch.communicate(timeout=60)[0]
+        except subprocess.TimeoutExpired:
+            pytest.fail(f'launch did not stop within 60 s of SIGTERM:\n{"".join(lines)}')
+        assert launch.returncode == 128 + signal.SIGTERM, output[-3000:]
+        assert 'SIGTERM received: stopping all nodes' in output, output[-3000:]
+        assert _pids_alive(pids) == [], output[-3000:]
+        assert 'Traceback' not in output.split('SIGTERM received')[0], output[-3000:]
+    finally:
+        if launch.poll() is None:
+            os.killpg(launch.pid, signal.SIGKILL)
+        _kill_leftovers(pids)
+
+
+def test_closing_the_terminal_stops_every_node(tmp_path):
+    """The launcher in a real terminal (a pty it controls); closing the terminal hangs it up:
+    the kernel sends SIGHUP to the launcher (the nodes run in their own sessions) and every
+    later write to the terminal fails with EIO, so the stop must not depend on printing."""
+    master, slave = pty.openpty()
+    env = dict(os.environ, ROS_LOG_DIR=str(tmp_path / 'log'), PYTHONUNBUFFERED='1')
+    launch = subprocess.Popen(
+        [GNFACTOR, 'launch', 'real', *UNTRAINED, '--out', str(tmp_path / 'run'), '--domain-id',
+         str(private_domain_id())], env=env, stdin=slave, stdout=slave, stderr=slave,
+        start_new_session=True,            # a session leader that takes the pty as its tty
+        preexec_fn=lambda: fcntl.ioctl(0, termios.TIOCSCTTY, 0))
+    os.close(slave)
+    terminal = os.fdopen(master, 'r', errors='replace')
+
+    def readline():
+        try:
+            return terminal.readline()
+        except OSError:                    # EIO: the launcher has closed its side
+            return ''
+    lines, pids = [], []
+    try:
+        pids = _wait_until_ready(readline, lines)
+        terminal.close()                    # the terminal window is closed
+        try:
+            launch.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f'launch did not stop within 60 s of the hang-up:\n{"".join(lines)}')
+        assert launch.returncode == 128 + signal.SIGHUP, ''.join(lines)[-3000:]
+        assert _pids_alive(pids) == [], ''.join(lines)[-3000:]
+    finally:
+        if not terminal.closed:
+            terminal.close()
+        if launch.poll() is None:
+            os.killpg(launch.pid, signal.SIGKILL)
+        _kill_leftovers(pids)
+
+
+def test_a_killed_launcher_leaves_no_node_running(tmp_path):
+    # SIGKILL cannot be handled: the kernel's parent-death signal stops each node instead.
+    launch = _launch(tmp_path, 'real', *UNTRAINED)
+    lines, pids = [], []
+    try:
+        pids = _wait_until_ready(launch.stdout.readline, lines)
+        launch.kill()
+        launch.wait(timeout=30)
+        left = _wait_gone(pids, 60)         # generous: SIGTERM, then a clean rclpy shutdown
+        assert left == [], f'nodes {left} outlived the launcher:\n{"".join(lines)[-3000:]}'
+    finally:
+        _kill_leftovers(pids)
 
 
 def test_sim_profile_closes_the_loop_and_scores_an_episode(tmp_path):

@@ -10,7 +10,8 @@ import time
 import numpy as np
 import pytest
 import yaml
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import (DurabilityPolicy, qos_check_compatible, QoSCompatibility, QoSProfile,
+                       ReliabilityPolicy)
 
 from gnfactor_ros.core.rotation import quaternion_angular_distance
 from gnfactor_ros.data import messages, topics
@@ -28,6 +29,15 @@ STATUS_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 DOWN = XArm7Model(load_motion_config()).fk(np.array(load_motion_config().robot.home)).quaternion
 STATUS = protocol.MOTION_STATUS
+# What an e-stop publisher may offer: `ros2 topic pub`'s default (reliable, volatile, keep
+# last 1), a best-effort relay, a latched operator panel.
+ESTOP_PUBLISHERS = {
+    'reliable_volatile': QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                                    durability=DurabilityPolicy.VOLATILE),
+    'best_effort': QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
+                              durability=DurabilityPolicy.VOLATILE),
+    'latched': qos.LATCHED,
+}
 
 
 class Rig:
@@ -121,7 +131,7 @@ def test_a_reachable_keyframe_ends_at_the_target(rig):
 
 def test_an_unreachable_keyframe_is_refused_and_nothing_moves(rig):
     sent = len(rig.probe.messages(protocol.TRAJECTORY))
-    step = rig.send([0.69, 0.39, 0.03])
+    step = rig.send([0.70, 0.32, 0.03])           # in the workspace, 0.77 m out at table height
     status = rig.finished(step)
     assert (status.state, status.reason) == ('refused', 'unreachable') and 'IK' in status.message
     assert rig.still_for(0.3) and len(rig.probe.messages(protocol.TRAJECTORY)) == sent
@@ -180,6 +190,91 @@ def test_an_emergency_stop_halts_the_arm_within_one_control_period(rig):
     finally:                                # never leave the shared rig halted
         rig.estop(protocol.emergency_stop(False))
         time.sleep(0.2)
+
+
+def _estop_publisher(probe, offered, nodes, wait):
+    """A publisher of QoS `offered`, once every e-stop subscription of the `nodes` (count)
+    that can match it has (a volatile sample published before that is lost by design)."""
+    profile = ESTOP_PUBLISHERS[offered]
+    publish = probe.publisher(protocol.EMERGENCY_STOP, tm.BOOL, profile)
+    per_node = sum(qos_check_compatible(profile, sub)[0] != QoSCompatibility.ERROR
+                   for sub in qos.EMERGENCY_STOP_SUBSCRIPTIONS)
+    assert per_node >= 1, offered
+    wait(lambda: publish.publisher.get_subscription_count() >= per_node * nodes, 30,
+         f'{per_node * nodes} e-stop subscriptions matched for a {offered} publisher')
+    return publish
+
+
+@pytest.mark.parametrize('offered', list(ESTOP_PUBLISHERS))
+def test_an_emergency_stop_of_any_qos_halts_the_executor_and_the_stand_in(rig, offered):
+    estop = _estop_publisher(rig.probe, offered, 2, rig.wait)
+    position, _ = messages.pose_arrays(rig.probe.messages(topics.TCP_POSE)[-1])
+    # A long move (a second or more), the far one of two targets from where the arm is.
+    target = max(([0.55, -0.2, 0.35], [0.35, 0.2, 0.3]),
+                 key=lambda t: np.linalg.norm(np.array(t) - position))
+    halted = rig.sim.output().count('emergency stop ACTIVE')
+    released = rig.sim.output().count('emergency stop released')
+    step = rig.send(target)
+    rig.wait(lambda: rig.statuses(step), 15, 'executing')
+    try:
+        estop(protocol.emergency_stop(True))
+        status = rig.finished(step, 15)
+        assert (status.state, status.reason) == ('stopped', 'emergency_stop'), status
+        rig.wait(lambda: rig.sim.output().count('emergency stop ACTIVE') > halted, 15,
+                 'the stand-in to get the e-stop itself')
+        assert rig.still_for(0.3)
+        # The stand-in refuses motion on its own (not only because the executor stopped):
+        refused = int((rig.diagnostics('xarm7_sim') or {}).get('rejected.emergency_stop', 0))
+        q = rig.joints()[-1][1]
+        direct = tm.empty_trajectory()
+        direct.points = [messages.TYPESTORE.types['trajectory_msgs/msg/JointTrajectoryPoint'](
+            positions=q + 0.05, velocities=np.zeros(7), accelerations=np.zeros(7),
+            effort=np.zeros(0), time_from_start=tm._duration(1.0))]
+        rig.trajectory(direct)
+        rig.wait(lambda: int((rig.diagnostics('xarm7_sim') or {}).get(
+            'rejected.emergency_stop', 0)) > refused, 15, 'the stand-in to refuse motion')
+        assert rig.still_for(0.3)
+        # One sample, one halt and one stop, though it matched up to three subscriptions.
+        assert rig.sim.output().count('emergency stop ACTIVE') == halted + 1
+        assert [s.state for s in rig.statuses(step)] == ['executing', 'stopped']
+        estop(protocol.emergency_stop(False))          # released through the same QoS
+        rig.wait(lambda: rig.sim.output().count('emergency stop released') > released, 15,
+                 'the release')
+        # Back where it started: the tests after this one find the arm as they would without.
+        assert rig.finished(rig.send(position), 30).state == 'done'
+    finally:                                # never leave the shared rig halted
+        rig.estop(protocol.emergency_stop(False))
+        time.sleep(0.2)
+
+
+def test_a_latched_stop_published_before_the_nodes_start_holds_them(tmp_path):
+    domain = private_domain_id()
+    use_domain(domain, tmp_path)
+    probe = Probe('operator_panel')
+    estop = probe.publisher(protocol.EMERGENCY_STOP, tm.BOOL, qos.LATCHED)
+    estop(protocol.emergency_stop(True))              # pressed while nothing runs
+    sim = start_node('xarm7_sim', domain, tmp_path)
+    executor = start_node('linear_motion_executor', domain, tmp_path)
+    nodes = (sim, executor)
+    try:
+        probe.subscribe(STATUS, messages.STRING, STATUS_QOS)
+        probe.subscribe(topics.JOINT_STATES, messages.JOINT_STATE, qos.STATE)
+        keyframes = probe.publisher(protocol.KEYFRAME, messages.JOINT_STATE, qos.STATE)
+        wait_for(lambda: 'emergency stop ACTIVE' in sim.output(), 60, 'the stand-in halted',
+                 nodes)
+        wait_for(lambda: keyframes.publisher.get_subscription_count() >= 1
+                 and probe.messages(topics.JOINT_STATES), 60, 'executor and arm up', nodes)
+        time.sleep(0.5)                                  # the executor has joint states too
+        keyframes(KeyframeCommand(0, 1, np.array([0.4, 0.1, 0.25]), DOWN, True, False,
+                                  probe.now_ns()).to_msg())
+        status = wait_for(lambda: next((s for s in map(MotionStatus.from_msg,
+                                                       probe.messages(STATUS))
+                                        if s.step == 1), None), 30, 'the answer', nodes)
+        assert (status.state, status.reason) == ('rejected', 'emergency_stop'), status
+    finally:
+        probe.close()
+        codes = executor.stop(), sim.stop()
+    assert codes == (0, 0), executor.output()[-2000:] + sim.output()[-2000:]
 
 
 def test_stale_joint_states_stop_the_motion(rig):

@@ -137,3 +137,82 @@ def test_bag_frame_to_keyframe_with_bad_messages_in_between(tmp_path):
         codes = [node.stop() for node in nodes]
         refused.stop()
     assert codes == [0, 0, 0], '\n'.join(node.output()[-2000:] for node in nodes)
+
+
+def _tabletop_grid(scene):
+    from gnfactor_ros.core.camera import CameraIntrinsics, deproject_depth
+    from gnfactor_ros.core.synthetic_scene import render_tabletop
+    from gnfactor_ros.core.voxelizer import Voxelizer
+    frame = render_tabletop(64, 64, seed=0, scene=scene)
+    cloud = deproject_depth(frame.depth, CameraIntrinsics.from_matrix(frame.intrinsics, 64, 64),
+                            frame.camera_to_base, colors=frame.rgb)
+    return Voxelizer(scene).voxelize(cloud.points, cloud.colors).grid
+
+
+def test_the_policy_node_refuses_garbage_grids_and_keeps_working(tmp_path):
+    import torch
+
+    from gnfactor_ros.data import clouds
+    from gnfactor_ros.model.config import load_config
+    scene = load_config('cpu').scene              # the policy's model_config (config/policy.yaml)
+    grid = _tabletop_grid(scene)
+    domain = private_domain_id()
+    use_domain(domain, tmp_path)
+    # Untrained: the check is about the node's input, not the shipped checkpoint's skill.
+    policy = start_node('policy', domain, tmp_path, checkpoint='', torch_threads=1)
+    probe = Probe('garbage_probe')
+    try:
+        keyframes = probe.subscribe(protocol.KEYFRAME, messages.JOINT_STATE, qos.STATE)
+        probe.subscribe(protocol.DIAGNOSTICS, DIAGNOSTIC_ARRAY, qos.STATE)
+        grids = probe.publisher(protocol.VOXEL_GRID, clouds.POINT_CLOUD2, qos.SENSOR)
+        gripper = probe.publisher(topics.GRIPPER_STATES, messages.JOINT_STATE, qos.STATE)
+        probe.publisher(topics.INSTRUCTION, messages.STRING, qos.LATCHED)(
+            messages.string('push the red button'))
+        probe.publisher(protocol.STEP_REQUEST, messages.STRING, qos.LATCHED)(
+            protocol.StepRequest(5, 0, probe.now_ns()).to_msg())
+        wait_for(lambda: grids.publisher.get_subscription_count(), 120, 'the policy up',
+                 (policy,))
+
+        def send(msg_of_stamp):
+            stamp = probe.now_ns()
+            gripper(messages.joint_state(topics.GRIPPER_JOINTS, np.array([0.0, 0.04, 0.04]),
+                                         None, stamp))
+            grids(msg_of_stamp(stamp))
+            time.sleep(0.2)
+
+        def garbage(field, value):
+            def build(stamp):
+                if field == 'empty':
+                    return clouds.grid_to_cloud(torch.zeros_like(grid), scene, stamp)
+                msg = clouds.grid_to_cloud(grid, scene, stamp)
+                records = np.frombuffer(bytes(msg.data), dtype=clouds._structured(
+                    clouds.GRID_FIELDS)).copy()
+                records[field][0] = value
+                msg.data = np.frombuffer(records.tobytes(), dtype=np.uint8)
+                return msg
+            return build
+        for field, value, cause in (('z', np.nan, 'grid_not_finite'),
+                                    ('r', 5.0, 'grid_out_of_range'),
+                                    ('x', 1e6, 'grid_out_of_bounds'),
+                                    ('empty', None, 'empty_grid')):
+            def counted(field=field, value=value, cause=cause):
+                if _rejected(probe, 'policy', cause):
+                    return True
+                send(garbage(field, value))             # best effort: resend until counted
+                return False
+            wait_for(counted, 60, f'policy to reject [{cause}] on /diagnostics', (policy,))
+        assert keyframes == [], 'a garbage grid became a keyframe'
+        assert policy.poll() is None
+
+        def answered():
+            if keyframes:
+                return protocol.KeyframeCommand.from_msg(keyframes[-1][1])
+            send(lambda stamp: clouds.grid_to_cloud(grid, scene, stamp))
+            return None
+        keyframe = wait_for(answered, 60, 'a keyframe from a good grid', (policy,))
+        assert (keyframe.episode, keyframe.step) == (5, 0)
+        assert 'rejected [grid_not_finite]' in policy.output()      # logged with its cause
+    finally:
+        probe.close()
+        code = policy.stop()
+    assert code == 0, policy.output()[-3000:]

@@ -196,6 +196,41 @@ def test_refusals_name_their_cause(runner_factory):
     assert (out.keyframe.step, out.keyframe.source_stamp_ns) == (1, 30)
 
 
+def _garbage_grid_msg(stamp_ns, field, value):
+    """A grid message whose first voxel's `field` is `value` ('empty': no voxel at all)."""
+    msg = _grid_msg(stamp_ns)
+    if field == 'empty':
+        return clouds.grid_to_cloud(torch.zeros((10,) + (CPU.scene.voxel_size,) * 3),
+                                    CPU.scene, stamp_ns)
+    records = np.frombuffer(bytes(msg.data),
+                            dtype=clouds._structured(clouds.GRID_FIELDS)).copy()
+    records[field][0] = value
+    msg.data = np.frombuffer(records.tobytes(), dtype=np.uint8)
+    return msg
+
+
+GARBAGE = [('z', np.nan, 'grid_not_finite'), ('r', np.inf, 'grid_not_finite'),
+           ('g', 7.0, 'grid_out_of_range'), ('x', 1e6, 'grid_out_of_bounds'),
+           ('z', -3.0, 'grid_out_of_bounds'), ('empty', None, 'empty_grid')]
+
+
+@pytest.mark.parametrize('trigger', ['step_request', 'every_frame'])
+def test_garbage_grids_are_refused_and_never_become_keyframes(runner_factory, trigger):
+    runner = runner_factory(trigger=trigger)
+    _ready(runner)
+    runner.on_step_request(StepRequest(0, 0, 0).to_msg())
+    for stamp, (field, value, cause) in enumerate(GARBAGE, start=10):
+        runner.on_grid(_garbage_grid_msg(stamp, field, value))
+        with pytest.raises(Rejected) as error:
+            runner.step(stamp)
+        assert error.value.cause == cause, str(error.value)
+        assert runner.step(stamp) is None               # dropped: not retried, no keyframe
+    assert runner.health.counts.get('keyframes', 0) == 0
+    runner.on_grid(_grid_msg(100))                     # the next good grid is answered
+    out = runner.step(100)
+    assert out.keyframe.source_stamp_ns == 100 and out.keyframe.step == 0
+
+
 def test_every_frame_predicts_the_latest_grid_and_counts_drops(runner_factory):
     runner = runner_factory(trigger='every_frame')
     _ready(runner)

@@ -152,7 +152,42 @@ def bench_training_step(settings: BenchSettings) -> list[Row]:
         rows.append(Row('training step', f'{name} GNFactor (batch {config.optim.batch_size})',
                         timings[True], 'PerAct baseline (no field)', timings[False],
                         'speed-up < 1 = cost of the neural field'))
+        if name == 'cpu':
+            rows.append(_translation_head_row(config, settings))
     return rows
+
+
+def _slice_autograd_tap_sum(taps: torch.Tensor) -> torch.Tensor:
+    """The previous Q_trans tap sum: autograd through 27 slices of one padded tensor."""
+    b, _, nx, ny, nz = taps.shape
+    padded = torch.nn.functional.pad(taps, (1, 1, 1, 1, 1, 1))
+    out = taps.new_zeros(b, nx, ny, nz)
+    for k in range(27):
+        dx, dy, dz = k // 9, (k // 3) % 3, k % 3
+        out = out + padded[:, k, dx:dx + nx, dy:dy + ny, dz:dz + nz]
+    return out
+
+
+def _translation_head_row(config: GNFactorConfig, settings: BenchSettings) -> Row:
+    """Q_trans forward + backward at the training batch: the head's tap sum vs the previous."""
+    from gnfactor_ros.model.heads import OneChannelConv3d
+    n, batch = config.scene.voxel_size, config.optim.batch_size
+    channels = config.encoder.out_channels + config.perceiver.out_channels
+    head = OneChannelConv3d(channels)
+    volume = torch.randn(batch, channels, n, n, n, requires_grad=True)
+
+    def current() -> None:
+        head(volume).sum().backward()
+
+    def previous() -> None:
+        taps = torch.matmul(head.weight.reshape(channels, 27).t(), volume.reshape(
+            batch, channels, -1)).reshape(batch, 27, n, n, n)
+        (_slice_autograd_tap_sum(taps) + head.bias).sum().backward()
+    return Row('training step', f'{config.name} Q_trans forward + backward (batch {batch}, '
+               f'{channels} x {n}^3)', measure(current, repeats=settings.repeats),
+               'autograd through 27 slices (previous)', measure(previous,
+                                                                repeats=settings.repeats),
+               'custom backward gathers the 27 windows of one padded gradient')
 
 
 def bench_suite_latency(settings: BenchSettings) -> list[Row]:

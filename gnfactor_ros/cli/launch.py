@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
 from pathlib import Path
 
 import yaml
 
-from gnfactor_ros.launch.launcher import Launcher
+from gnfactor_ros.launch.launcher import handle_stop_signals, Launcher
 from gnfactor_ros.launch.profiles import load_profile, PROFILES
 from gnfactor_ros.launch.summary import format_summary, plot_summary
 
@@ -34,9 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    # Python leaves SIGINT ignored when the parent ignored it (nohup, some CI runners, a test
-    # process): Ctrl-C must still stop the launch, so take it back explicitly.
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    handle_stop_signals()        # Ctrl-C, SIGTERM and SIGHUP all stop every node in order
     overrides = list(args.set)
     profile = load_profile(args.profile)
     if args.bag:
@@ -52,11 +49,14 @@ def run(args: argparse.Namespace) -> int:
         summary_path.unlink()
     launcher = Launcher(profile, domain_id=args.domain_id, log_dir=args.out.resolve() / 'ros')
     print(f'[launch] profile {profile.name}: {profile.description}', flush=True)
-    launcher.start()
-    result = launcher.supervise(timeout_s=args.timeout)
+    result = launcher.run(timeout_s=args.timeout)
     if summary_path.is_file():
         summary = yaml.safe_load(summary_path.read_text())
-        print(format_summary(summary), flush=True)
         plot = plot_summary(summary, summary_path.with_suffix('.png'))
-        print(f'[launch] summary: {summary_path}' + (f', {plot}' if plot else ''), flush=True)
+        try:
+            print(format_summary(summary), flush=True)
+            print(f'[launch] summary: {summary_path}' + (f', {plot}' if plot else ''),
+                  flush=True)
+        except OSError:
+            pass            # the terminal is gone (SIGHUP): the summary is in the file anyway
     return result.exit_code

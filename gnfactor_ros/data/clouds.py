@@ -11,7 +11,10 @@ Two layouts, both little endian, height 1, is_dense (only finite points are writ
   `cloud_to_grid` rebuilds the voxelizer's tensor bit for bit, in the model's channel order.
 The grid message does not carry N or the bounds: the reader's scene must be the writer's, and
 `cloud_to_grid` checks that every mean point lies in the voxel i, j, k it claims (else
-Rejected 'grid_mismatch': the voxelizer and the policy use different scene configs).
+Rejected 'grid_mismatch': the voxelizer and the policy use different scene configs). Before
+that, garbage is refused as garbage (suite.grid_check.check_voxels): NaN/inf
+('grid_not_finite'), a colour outside [-1, 1] ('grid_out_of_range'), a point far outside the
+scene ('grid_out_of_bounds').
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import torch
 
 from gnfactor_ros.core.scene import SceneConfig
 from gnfactor_ros.data.messages import header, TYPESTORE
+from gnfactor_ros.suite.grid_check import check_voxels
 from gnfactor_ros.suite.rejection import Rejected
 
 POINT_CLOUD2 = 'sensor_msgs/msg/PointCloud2'
@@ -154,7 +158,8 @@ def cloud_to_grid(msg: object, scene: SceneConfig, *,
                   device: str | torch.device = 'cpu') -> torch.Tensor:
     """The dense (10, N, N, N) grid of a grid cloud, equal to the voxelizer's output.
 
-    Raises Rejected 'grid_mismatch' when the cloud's voxels do not fit `scene`.
+    Raises Rejected 'grid_mismatch' when the cloud's voxels do not fit `scene`, and the
+    causes of suite.grid_check.check_voxels for garbage values.
     """
     cols = _field_columns(msg, {**{c: ('f4',) for c in 'xyzrgb'},
                                 **{c: ('u2',) for c in 'ijk'}})
@@ -164,6 +169,9 @@ def cloud_to_grid(msg: object, scene: SceneConfig, *,
     if len(ijk) and ijk.max() >= n:
         raise Rejected('grid_mismatch', f'voxel index {ijk.max(axis=0).tolist()} >= N={n}: the '
                        f'grid was made for a larger voxel_size than the model\'s {n}')
+    colour = np.stack([cols['r'], cols['g'], cols['b']], axis=1)                 # (K, 3)
+    # NaN would slip through the comparisons below (all False): garbage first, by its name.
+    check_voxels(xyz, colour, scene, ijk)
     lo, res = np.asarray(scene.bounds_min), np.asarray(scene.resolution)
     where = (xyz - lo) / res                                     # (K, 3) continuous voxel index
     outside = ((where < ijk - INDEX_TOLERANCE) | (where > ijk + 1 + INDEX_TOLERANCE)).any(axis=1)
@@ -176,7 +184,6 @@ def cloud_to_grid(msg: object, scene: SceneConfig, *,
     if len(np.unique(ijk @ np.array([n * n, n, 1]))) != len(ijk):
         raise Rejected('grid_mismatch', 'grid cloud lists a voxel twice: expected one point '
                        'per occupied voxel')
-    colour = np.stack([cols['r'], cols['g'], cols['b']], axis=1)                 # (K, 3)
     first, second = (xyz, colour) if scene.channel_order == 'peract' else (colour, xyz)
     index = torch.from_numpy(ijk)
     features = torch.cat([torch.from_numpy(first), torch.from_numpy(second),

@@ -3,10 +3,18 @@
 The ROS wheels' .pth bootstrap sets LD_LIBRARY_PATH and re-execs Python, so a child gets a
 copy of the parent's environment (REFERENCE 8), plus ROS_DOMAIN_ID, ROS_LOG_DIR (rclpy.init
 fails without HOME otherwise) and AMENT_PREFIX_PATH (ament_index needs the venv prefix).
+
+A node never outlives the process that started it: each child asks the kernel for SIGTERM
+when its parent dies (prctl PR_SET_PDEATHSIG), so a launcher killed with SIGKILL (or crashed)
+does not leave an executor driving the arm. The setting survives the bootstrap's execve (same
+pid, not set-uid) and SIGTERM is what run_node turns into a clean shutdown (and what kills a
+node that has not reached rclpy.init yet).
 """
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import json
 import os
 import signal
@@ -16,6 +24,46 @@ import threading
 import time
 from pathlib import Path
 from typing import Any, Callable, TextIO
+
+PR_SET_PDEATHSIG = 1                    # <linux/prctl.h>
+PARENT_DEATH_SIGNAL = signal.SIGTERM
+
+
+def _libc_prctl() -> Callable[..., int] | None:
+    """libc's prctl, looked up once here: the child between fork and exec must not load it."""
+    if not sys.platform.startswith('linux'):
+        return None
+    try:
+        prctl = ctypes.CDLL(ctypes.util.find_library('c') or 'libc.so.6', use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+    prctl.restype = ctypes.c_int
+    prctl.argtypes = [ctypes.c_int, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong,
+                      ctypes.c_ulong]
+    return prctl
+
+
+_PRCTL = _libc_prctl()
+
+
+def die_with_parent(parent_pid: int) -> Callable[[], None] | None:
+    """A preexec_fn that makes the child get PARENT_DEATH_SIGNAL when `parent_pid` dies.
+
+    It runs in the forked child before exec, where the parent's other threads (the output
+    pumps) may hold locks: it only calls the prctl resolved at import and os functions. A
+    parent that died between fork and prctl would never signal: the child checks and exits.
+    None where prctl does not exist (not Linux): nodes then rely on the launcher's stop.
+    """
+    prctl = _PRCTL
+    if prctl is None:
+        return None
+
+    def preexec() -> None:
+        prctl(PR_SET_PDEATHSIG, int(PARENT_DEATH_SIGNAL), 0, 0, 0)
+        if os.getppid() != parent_pid:
+            os._exit(1)
+    return preexec
+
 
 NODES = ('camera_ingest', 'voxelizer', 'policy', 'linear_motion_executor', 'xarm7_sim',
          'bag_play', 'bag_record', 'suite_monitor')
@@ -75,9 +123,14 @@ class NodeProcess:
         self.lines: list[str] = []
         self._sink = sink
         self._on_line = on_line
+        # start_new_session: the terminal's Ctrl-C / hang-up reach the launcher only, which
+        # stops the nodes in order. The kernel's parent-death signal covers a launcher that
+        # cannot (SIGKILL). NOTE: it fires when the THREAD that forked exits, so start nodes
+        # from a thread that lives as long as they should (the launcher's main thread).
         self.process = subprocess.Popen(command, env=env, stdout=subprocess.PIPE,
                                         stderr=subprocess.STDOUT, text=True, bufsize=1,
-                                        start_new_session=True)
+                                        start_new_session=True,
+                                        preexec_fn=die_with_parent(os.getpid()))
         self._reader = threading.Thread(target=self._pump, daemon=True)
         self._reader.start()
 
@@ -86,7 +139,12 @@ class NodeProcess:
             line = line.rstrip('\n')
             self.lines.append(line)
             if self._sink is not None:
-                print(f'[{self.label}] {line}', file=self._sink, flush=True)
+                try:
+                    print(f'[{self.label}] {line}', file=self._sink, flush=True)
+                except (OSError, ValueError):
+                    # The terminal hung up (EIO after SIGHUP) or the sink was closed: keep
+                    # draining the pipe, else the node blocks on a full pipe while stopping.
+                    self._sink = None
             if self._on_line is not None:
                 self._on_line(self.label, line)
 

@@ -58,12 +58,44 @@ class OneChannelConv3d(nn.Conv3d):
         b, c, nx, ny, nz = x.shape
         taps = self.weight.reshape(c, 27).t()                        # (27, C), (dx, dy, dz) order
         y = torch.matmul(taps, x.reshape(b, c, -1))                   # (B, 27, X Y Z)
-        y = F.pad(y.reshape(b, 27, nx, ny, nz), (1, 1, 1, 1, 1, 1))  # (B, 27, X+2, Y+2, Z+2)
-        out = self.bias.view(1, 1, 1, 1).expand(b, nx, ny, nz).clone()
+        out = _ShiftedTapSum.apply(y.reshape(b, 27, nx, ny, nz))      # (B, X, Y, Z)
+        return (out + self.bias.view(1, 1, 1, 1)).unsqueeze(1)
+
+
+def _tap_windows(nx: int, ny: int, nz: int):
+    """The 27 (dx, dy, dz) windows of a 1-padded (X+2, Y+2, Z+2) grid, in weight order."""
+    for k in range(27):
+        dx, dy, dz = k // 9, (k // 3) % 3, k % 3
+        yield k, (slice(dx, dx + nx), slice(dy, dy + ny), slice(dz, dz + nz))
+
+
+class _ShiftedTapSum(torch.autograd.Function):
+    """out[p] = sum_k taps[k, p + d_k - 1] over the 27 neighbours (zero outside the grid).
+
+    (B, 27, X, Y, Z) -> (B, X, Y, Z). Autograd through 27 slices of a padded tensor allocates a
+    full padded gradient per slice (27 x 16 MB at 40^3, most of a training step's head time);
+    the backward here gathers the 27 windows of ONE padded gradient instead.
+    """
+
+    @staticmethod
+    def forward(ctx, taps: torch.Tensor) -> torch.Tensor:  # noqa: ANN001 - autograd context
+        b, _, nx, ny, nz = taps.shape
+        padded = F.pad(taps, (1, 1, 1, 1, 1, 1))                      # (B, 27, X+2, Y+2, Z+2)
+        out = taps.new_zeros(b, nx, ny, nz)
+        for k, (sx, sy, sz) in _tap_windows(nx, ny, nz):
+            out += padded[:, k, sx, sy, sz]
+        return out
+
+    @staticmethod
+    def backward(ctx, grad_out: torch.Tensor) -> torch.Tensor:  # noqa: ANN001
+        _, nx, ny, nz = grad_out.shape
+        # Tap k at voxel q feeds out[q - d_k + 1]: read the grad at the mirrored window.
+        padded = F.pad(grad_out, (1, 1, 1, 1, 1, 1))                  # (B, X+2, Y+2, Z+2)
+        grads = []
         for k in range(27):
             dx, dy, dz = k // 9, (k // 3) % 3, k % 3
-            out = out + y[:, k, dx:dx + nx, dy:dy + ny, dz:dz + nz]   # (B, X, Y, Z)
-        return out.unsqueeze(1)
+            grads.append(padded[:, 2 - dx:2 - dx + nx, 2 - dy:2 - dy + ny, 2 - dz:2 - dz + nz])
+        return torch.stack(grads, dim=1)                               # (B, 27, X, Y, Z)
 
 
 def spatial_softmax_3d(features: torch.Tensor,

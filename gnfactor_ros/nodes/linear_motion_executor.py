@@ -22,9 +22,8 @@ from gnfactor_ros.ros import qos
 from gnfactor_ros.ros.node import run_node, StartupError, SuiteNode
 from gnfactor_ros.suite.episodes import CellEpisodes
 from gnfactor_ros.suite.executor import ExecutorConfig, MotionExecutor, Outputs
-from gnfactor_ros.suite.protocol import (EMERGENCY_STOP, GRIPPER_COMMAND, KEYFRAME,
-                                         KeyframeCommand, MOTION_STATUS, STEP_REQUEST,
-                                         StepRequest, TRAJECTORY)
+from gnfactor_ros.suite.protocol import (GRIPPER_COMMAND, KEYFRAME, KeyframeCommand,
+                                         MOTION_STATUS, STEP_REQUEST, StepRequest, TRAJECTORY)
 
 
 EARLY_WAIT_S = 2.0        # how long a keyframe that came before any joint state is held
@@ -48,7 +47,8 @@ class LinearMotionExecutorNode(SuiteNode):
                               self._on_joint_state)
         self.raw_subscription(topics.GRIPPER_STATES, messages.JOINT_STATE, qos.STATE,
                               lambda m: self.logic.on_gripper_state(m, self._now()))
-        self.raw_subscription(EMERGENCY_STOP, tm.BOOL, qos.LATCHED, self._on_estop)
+        # Any publisher QoS, the latched one from before start-up too (ros.qos).
+        self.emergency_stop_subscription(self._on_estop)
         self.episodes = None
         if c.request_steps:
             self.episodes = CellEpisodes(max_steps=c.max_steps, step_timeout_s=c.step_timeout_s)

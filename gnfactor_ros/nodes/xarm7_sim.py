@@ -26,8 +26,8 @@ from gnfactor_ros.sim import recorder
 from gnfactor_ros.sim.config import load_sim_config
 from gnfactor_ros.sim.live import LiveCell, StandInArm, XArm7SimConfig
 from gnfactor_ros.suite.episodes import episode_plan, SceneEpisodes
-from gnfactor_ros.suite.protocol import (EMERGENCY_STOP, GRIPPER_COMMAND, MOTION_STATUS,
-                                         MotionStatus, STEP_REQUEST, TRAJECTORY)
+from gnfactor_ros.suite.protocol import (GRIPPER_COMMAND, MOTION_STATUS, MotionStatus,
+                                         STEP_REQUEST, TRAJECTORY)
 
 
 class XArm7SimNode(SuiteNode):
@@ -56,7 +56,8 @@ class XArm7SimNode(SuiteNode):
         self._out[STEP_REQUEST] = self.raw_publisher(STEP_REQUEST, messages.STRING, qos.LATCHED)
         self.raw_subscription(TRAJECTORY, tm.JOINT_TRAJECTORY, qos.STATE, self._on_trajectory)
         self.raw_subscription(GRIPPER_COMMAND, tm.FLOAT64, qos.STATE, self._on_gripper)
-        self.raw_subscription(EMERGENCY_STOP, tm.BOOL, qos.LATCHED, self._on_estop)
+        # Any publisher QoS, the latched one from before start-up too (ros.qos).
+        self.emergency_stop_subscription(self._on_estop)
         if self.runner is not None:
             self.raw_subscription(MOTION_STATUS, messages.STRING, qos.STATUS, self._on_status)
         self._started_ns = self.now_ns()

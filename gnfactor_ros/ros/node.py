@@ -28,11 +28,13 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
 from gnfactor_ros.data import messages
+from gnfactor_ros.data.trajectory_messages import BOOL
 from gnfactor_ros.ros import qos as qos_profiles
 from gnfactor_ros.runtime import keep_freed_memory
+from gnfactor_ros.suite.estop import APPLY, COPY, EstopFilter, EstopSample
 from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, Health
 from gnfactor_ros.suite.params import build_config, description, field_types, node_defaults
-from gnfactor_ros.suite.protocol import DIAGNOSTICS
+from gnfactor_ros.suite.protocol import DIAGNOSTICS, EMERGENCY_STOP
 from gnfactor_ros.suite.rejection import Rejected
 
 C = TypeVar('C')
@@ -109,6 +111,39 @@ class SuiteNode(Node):
                 return
             self.guarded(callback, msg, where=topic)
         return self.create_subscription(message_class(msgtype), topic, on_raw, qos, raw=True)
+
+    def emergency_stop_subscription(self, callback: Callable[[object], None]) -> None:
+        """Subscribe the e-stop so that every publisher's reaches `callback(msg)` once.
+
+        Three subscriptions (qos.EMERGENCY_STOP_SUBSCRIPTIONS: latched, reliable volatile,
+        best effort) so that no publisher QoS is left unmatched; a sample that comes on two or
+        three of them is passed once, a stale release refused (suite.estop).
+        """
+        msgtype = BOOL
+        estops = EstopFilter()
+
+        def on_raw(raw: bytes, info: dict) -> None:
+            try:
+                msg = messages.deserialize(raw, msgtype)
+            except Exception as error:        # noqa: BLE001 - any decoding failure is bad input
+                self.reject('undecodable', f'{EMERGENCY_STOP}: cannot deserialize {msgtype}: '
+                            f'{error}')
+                return
+            sample = EstopSample(bool(msg.data), int(info.get('source_timestamp') or 0),
+                                 int(info.get('publication_sequence_number') or 0))
+            verdict = estops.verdict(sample)
+            if verdict == COPY:
+                self.health.count('estop_copies')       # the same sample on another QoS
+            elif verdict != APPLY:
+                self.reject(verdict, f'{EMERGENCY_STOP}: release published at '
+                            f'{sample.source_ns} ns is older than the stop applied at '
+                            f'{estops.last_stop_ns} ns: still stopped, publish the release '
+                            'again')
+            else:
+                self.guarded(callback, msg, where=EMERGENCY_STOP)
+        for profile in qos_profiles.EMERGENCY_STOP_SUBSCRIPTIONS:
+            self.create_subscription(message_class(msgtype), EMERGENCY_STOP, on_raw, profile,
+                                     raw=True)
 
     def guarded(self, callback: Callable[..., None], *args: object, where: str = '') -> None:
         """Run a callback; rejections are counted, anything else is logged and counted."""

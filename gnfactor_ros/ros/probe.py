@@ -52,8 +52,14 @@ class Probe:
         return store
 
     def publisher(self, topic: str, msgtype: str, qos: object) -> Callable[[object], None]:
+        """publish(msg) for rosbags message objects; publish.publisher is the rclpy one (to
+        wait for matched subscriptions before publishing a volatile message)."""
         pub = self.node.create_publisher(message_class(msgtype), topic, qos)
-        return lambda msg: pub.publish(messages.serialize(msg))
+
+        def publish(msg: object) -> None:
+            pub.publish(messages.serialize(msg))
+        publish.publisher = pub
+        return publish
 
     def messages(self, topic: str) -> list:
         with self._lock:

@@ -7,6 +7,14 @@ latched: instruction, calibration, step requests, motion status, e-stop: reliabl
 local keep-last 1, so a node that starts (or restarts) late gets the current value.
 status: motion status, reliable transient local keep-last 10: latched like the above, but two
 statuses published back to back (executing, done) both reach a subscriber that is busy.
+EMERGENCY_STOP_SUBSCRIPTIONS: what the arm's nodes subscribe the e-stop with. A subscription
+only matches publishers that offer at least what it requests (reliable > best effort,
+transient local > volatile), and a latched-only subscription silently drops the e-stop of
+`ros2 topic pub` (reliable volatile) or of a best-effort relay. So three subscriptions, each
+sample passed once by suite.estop.EstopFilter:
+  latched (reliable, transient local): the last e-stop published before the node started;
+  reliable volatile: every reliable publisher (either durability), delivered reliably;
+  best effort volatile: best-effort publishers (it matches every publisher).
 """
 
 from __future__ import annotations
@@ -26,6 +34,14 @@ LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 STATUS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                     reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+EMERGENCY_STOP_SUBSCRIPTIONS = (
+    LATCHED,
+    QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+               reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE),
+    QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+               reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE),
+)
 
 
 def from_bag(qos: Qos | None) -> QoSProfile:

@@ -12,7 +12,10 @@ Triggers: 'step_request' answers each StepRequest once with the first grid stamp
 grids since the instruction. Refusals (Rejected): empty_instruction, unknown_instruction (not
 among the checkpoint's training instructions, extra['instructions'], unless
 accept_unknown_instructions), no_instruction,
-no_gripper_state, bad_gripper_state, grid_mismatch (a grid made for other bounds).
+no_gripper_state, bad_gripper_state, grid_mismatch (a grid made for other bounds), and the
+policy never acts on garbage (suite.grid_check): grid_not_finite, grid_out_of_range,
+grid_out_of_bounds, empty_grid. A refused grid is dropped (a pending request waits for the
+next one); no keyframe comes of it.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ from gnfactor_ros.model.checkpoint import CheckpointError, load_checkpoint, read
 from gnfactor_ros.paths import resolve_package_path
 from gnfactor_ros.model.config import GNFactorConfig, load_config
 from gnfactor_ros.model.policy import GNFactorPolicy, PredictedKeyframe
+from gnfactor_ros.suite.grid_check import check_grid
 from gnfactor_ros.suite.health import Health
 from gnfactor_ros.suite.params import param
 from gnfactor_ros.suite.protocol import KeyframeCommand, StepRequest
@@ -294,7 +298,9 @@ class PolicyRunner:
                  now_ns: int) -> PolicyOutputs:
         start = time.perf_counter()
         stamp = messages.stamp_ns(grid_msg)
-        grid = cloud_to_grid(grid_msg, self.model.scene, device=self.device)   # (10, N, N, N)
+        grid = cloud_to_grid(grid_msg, self.model.scene)                      # (10, N, N, N)
+        check_grid(grid, self.model.scene)        # the model turns anything into a keyframe
+        grid = grid.to(self.device)
         decoded = time.perf_counter()
         tokens, mask = self._tokens
         gripper_open, fingers = self._gripper
