@@ -9,6 +9,10 @@ linear_motion_executor:
     workspace_min: [0.12, -0.32, -0.04]
     workspace_max: [0.76, 0.32, 0.56]
     stale_after_s: 0.25           # joint states arrive at 100 Hz: 25 missed ones are stale
+    # Trajectories are stamped to start this far ahead: a few DDS latencies under load (13 ms
+    # measured unloaded), so the arm receives one before its start and begins exactly then
+    # (never part-way), at ~2 % of a typical 2 s move.
+    trajectory_lead_s: 0.05
     monitor_hz: 50.0
     arrival_timeout_s: 2.0
     goal_tolerance_rad: 0.005

@@ -31,6 +31,28 @@ limits:
 workspace:
   box_min: [0.15, -0.45, 0.02]
   box_max: [0.70, 0.45, 0.70]
+# What the WHOLE arm stays out of at every path sample (motion/collision.py): the table top
+# (z = table_z, base frame) and the cell's fixed obstacles (axis-aligned boxes, base frame;
+# none in the simulated cell). Links use their URDF collision meshes (exact against the
+# plane); the gripper, absent from the URDF, is two boxes in the flange frame that contain
+# the simulated gripper's geoms (test_motion_collision checks): its body (adaptor and palm,
+# flange to 4.2 cm before the TCP) and the envelope of both fingers at any opening (to 1.8 cm
+# beyond the TCP).
+#   margin_m 0.01: links and gripper body keep 1 cm, which also covers the motion between two
+#     checked samples (<= 5 mm of TCP travel); the scripted experts come no closer than 2.8 cm.
+#   finger_margin_m 0.0: the fingers may touch the table but not enter it: the experts'
+#     fingertips come down to 4 mm above it (slide_block; grasps of blocks lying on the
+#     table: 9 mm), and a TCP at the workspace floor z = 0.02 pointing down leaves 2 mm.
+collision:
+  table_z: 0.0
+  margin_m: 0.01
+  finger_margin_m: 0.0
+  exempt_links: [link_base]         # stands on the table, never moves
+  obstacles: []                     # e.g. - {name: camera_post, box_min: [..], box_max: [..]}
+  gripper:
+    - {name: gripper_body, box_min: [-0.04, -0.058, 0.0], box_max: [0.04, 0.058, 0.13]}
+    - {name: fingers, box_min: [-0.011, -0.052, 0.13], box_max: [0.011, 0.052, 0.19]}
+  fingers: fingers
 ik:
   position_tolerance_m: 1.0e-5        # far below the 1 mm required: keeps path samples smooth
   orientation_tolerance_rad: 1.0e-4

@@ -6,6 +6,11 @@ xarm7_sim:
     scene: ''                     # '' | cell
     motion_config: xarm7          # limits and gripper of the executed trajectories
     state_hz: 100.0               # stand-in: state rate (the cell: sim.yaml recording rates)
+    # When a trajectory may run (motion/trajectory_gate.py). 0.25 s = the executor's
+    # stale_after_s: a start older than that may belong to a motion the executor has already
+    # stopped; the same gap in this node's own ticks is a stall that halts the running one.
+    trajectory_stale_s: 0.25
+    max_start_ahead_s: 1.0        # the executor stamps 0.05 s ahead; more is a clock offset
     # -- scene: cell -----------------------------------------------------------------------------
     tasks: [push_button]
     variations: []                # [] = cycle each task's variations, [v] = all, or one per task

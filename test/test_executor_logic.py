@@ -68,7 +68,7 @@ class Loop:
                 state = self.arm.state(now)
                 plan = dataclasses.replace(plan, gripper=dataclasses.replace(
                     plan.gripper, position=state.gripper_position))
-                assert self.arm.execute(plan, now).accepted
+                assert self.arm.execute(plan, now, start=out.start - self.offset).accepted
         if out.gripper is not None:
             self.grippers.append(out.gripper)
             assert self.arm.command_gripper(out.gripper, now).accepted

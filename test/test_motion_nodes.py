@@ -296,6 +296,86 @@ def test_stale_joint_states_stop_the_motion(rig):
     assert np.linalg.norm(position - target) > 0.01
 
 
+def _far_target(rig):
+    """The farther of two targets from where the arm is: a move of a second or more."""
+    position, _ = messages.pose_arrays(rig.probe.messages(topics.TCP_POSE)[-1])
+    return np.array(max(([0.55, -0.2, 0.35], [0.35, 0.2, 0.3]),
+                        key=lambda t: np.linalg.norm(np.array(t) - position)))
+
+
+def test_a_stand_in_stalled_mid_motion_does_not_run_the_old_trajectory_when_it_wakes(rig):
+    # The issue's fault, shortened for CI: SIGSTOP the arm mid-motion for 2 s (8 x the
+    # executor's stale_after_s and the stand-in's trajectory_stale_s, both 0.25 s), longer
+    # than what is left of the move; the executor stops; SIGCONT.
+    target = _far_target(rig)
+    halts = int((rig.diagnostics('xarm7_sim') or {}).get('stall_halts', 0))
+    step = rig.send(target)
+    rig.wait(lambda: rig.statuses(step), 15, 'executing')
+    rig.wait(lambda: np.abs(rig.joints()[-1][1] - rig.joints()[-30][1]).max() > 1e-3, 15,
+             'the arm moving')
+    stopped_at = rig.probe.now_ns()
+    os.kill(rig.sim.pid, signal.SIGSTOP)
+    try:
+        status = rig.finished(step, 15)
+        time.sleep(max(0.0, 2.0 - (rig.probe.now_ns() - stopped_at) * 1e-9))
+        trajectories = rig.probe.messages(protocol.TRAJECTORY)
+    finally:
+        woken_at = rig.probe.now_ns()
+        os.kill(rig.sim.pid, signal.SIGCONT)
+    assert (status.state, status.reason) == ('stopped', 'joint_states_stale'), status
+    assert tm.is_stop(trajectories[-1]) and messages.stamp_ns(trajectories[-1]) > 0
+    rig.wait(lambda: [t for t, _ in rig.joints() if t > woken_at], 15, 'states after waking')
+    assert rig.still_for(0.5)
+    before = [q for t, q in rig.joints() if t < stopped_at][-1]
+    after = [q for t, q in rig.joints() if t > woken_at]
+    # Where the stall found it (at most one 10 ms tick of motion later), and nowhere else.
+    assert np.abs(after[0] - before).max() < 0.03, np.abs(after[0] - before).max()
+    assert all(np.array_equal(q, after[0]) for q in after)
+    position, _ = messages.pose_arrays(rig.probe.messages(topics.TCP_POSE)[-1])
+    assert np.linalg.norm(position - target) > 0.05
+    rig.wait(lambda: int((rig.diagnostics('xarm7_sim') or {}).get('stall_halts', 0)) > halts,
+             15, 'the stand-in to report its stall halt')
+    assert 'the trajectory it was running is dropped' in rig.sim.output()
+
+
+def test_a_trajectory_queued_while_the_stand_in_was_stalled_is_refused_stale(rig):
+    q = rig.joints()[-1][1]
+    refused = int((rig.diagnostics('xarm7_sim') or {}).get('rejected.stale_trajectory', 0))
+    point = messages.TYPESTORE.types['trajectory_msgs/msg/JointTrajectoryPoint']
+    os.kill(rig.sim.pid, signal.SIGSTOP)
+    try:
+        for stamp in (rig.probe.now_ns(), 0):     # stamped, and stamp 0 (judged by its send)
+            msg = tm.empty_trajectory(stamp_ns=stamp)
+            msg.points = [point(positions=q + 0.05, velocities=np.zeros(7),
+                                accelerations=np.zeros(7), effort=np.zeros(0),
+                                time_from_start=tm._duration(1.0))]
+            rig.trajectory(msg)
+        time.sleep(1.5)
+    finally:
+        os.kill(rig.sim.pid, signal.SIGCONT)
+    rig.wait(lambda: int((rig.diagnostics('xarm7_sim') or {}).get(
+        'rejected.stale_trajectory', 0)) >= refused + 2, 15, 'both refused as stale')
+    assert rig.still_for(0.3) and np.array_equal(rig.joints()[-1][1], q)
+    assert 'stale_trajectory' in rig.diagnostics('xarm7_sim')['last_refused_trajectory']
+
+
+def test_a_trajectory_beyond_the_joint_limits_is_refused_and_reported(rig):
+    # 1.5 rad in 20 ms (the issue's case): the stand-in used to run it at 118 rad/s.
+    q = rig.joints()[-1][1]
+    refused = int((rig.diagnostics('xarm7_sim') or {}).get('rejected.velocity_limit', 0))
+    point = messages.TYPESTORE.types['trajectory_msgs/msg/JointTrajectoryPoint']
+    msg = tm.empty_trajectory(stamp_ns=rig.probe.now_ns())
+    msg.points = [point(positions=p, velocities=np.zeros(7), accelerations=np.zeros(7),
+                        effort=np.zeros(0), time_from_start=tm._duration(t))
+                  for p, t in ((q, 0.0), (q + np.eye(7)[0] * 1.5, 0.02))]
+    rig.trajectory(msg)
+    values = rig.wait(lambda: (v := rig.diagnostics('xarm7_sim') or {}).get(
+        'rejected.velocity_limit', '0') != str(refused) and v, 15, 'the refusal counted')
+    assert 'velocity limit of joint1' in values['last_refused_trajectory']
+    assert rig.still_for(0.3) and np.array_equal(rig.joints()[-1][1], q)
+    assert 'rejected [velocity_limit]' in rig.sim.output()
+
+
 def test_a_scene_episode_is_run_and_scored(tmp_path):
     from gnfactor_ros.sim.cell import SimCell
     task, variation, seed = 'push_button', 1, 3

@@ -66,11 +66,13 @@ def test_the_default_config_loads_the_shipped_checkpoint(language):
     runner = PolicyRunner(load_node_config(PolicyConfig, 'policy', {}), language=language)
     assert not runner.untrained and runner.health.info['untrained'] == 'false'
     assert runner.policy.renderer is None
-    # It was trained on the shipped bags: their instructions are known, others are not.
+    # It was trained on 20 demos per task (seeds 0..19, gnfactor bench learning), which include
+    # the shipped bags' layouts (seeds 0..2): their instructions are known, made-up ones not.
     from gnfactor_ros.data.bag_reader import load_episode
     shipped = {load_episode(bag).instruction for bag in sorted(share_dir('bags').iterdir())
                if bag.is_dir()}
-    assert shipped == set(runner.known)
+    assert shipped < set(runner.known)
+    assert 'juggle the red block' not in runner.known
 
 
 def test_missing_checkpoint_names_the_path(tmp_path):

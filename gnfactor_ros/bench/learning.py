@@ -33,14 +33,14 @@ HELDOUT_FIRST_SEED = 50_000          # held-out demo layouts (training: 0.., eva
 
 @dataclass(frozen=True)
 class LearningBenchConfig:
-    """The whole comparison. The defaults fit a 2-core CPU in about 2 hours (cpu config)."""
+    """The whole comparison. The defaults are the shipped models/cpu run (cpu config, 2 cores)."""
 
     bags: Path | None = None               # None: record demos_per_task demos into OUT/demos
     demos_per_task: int = 20               # the paper's 20 demos per task (seeds 0..19)
     out: Path = Path('out/bench_learning')
     model_config: str = 'cpu'
     tasks: tuple[str, ...] = ()            # () = every task of the simulated cell
-    steps: int = 2000
+    steps: int = 5000                      # the shipped models/cpu budget
     batch_size: int | None = None          # None: the model config's optim.batch_size
     episodes: int = 25                     # closed-loop episodes per task and seed (train)
     seeds: tuple[int, ...] = (0, 1, 2)

@@ -4,8 +4,11 @@ command (std_msgs/Float64) and the arm, gripper and TCP state topics of msgs_doc
 A JointTrajectory carries no gripper: the executor sends the gripper's drive target separately
 on GRIPPER_COMMAND once the arm has arrived (xArm's gripper is its own device), so a plan read
 back from a message gets the gripper command its caller passes (the arm's current one: a
-trajectory never moves the gripper). Header stamp 0 means "start now" (trajectory_msgs' rule);
-an EMPTY trajectory (no points) is the controllers' convention for "stop and hold now".
+trajectory never moves the gripper). The header stamp is the start time: the executor stamps
+every trajectory (its send time plus a small lead) and every stop, so that a receiver can tell
+a stale one (motion/trajectory_gate.py); 0 means "start on receipt" (trajectory_msgs' rule).
+An EMPTY trajectory (no points) is this suite's "stop and hold now" (msgs_doc/topics.md says
+what a real driver does with one).
 The state builders are the single place the cell topics are built: the bag recorder, the live
 simulated cell and the kinematic stand-in all publish through them, so their topics match.
 """
@@ -50,10 +53,12 @@ def trajectory_msg(plan: JointTrajectoryPlan, stamp_ns: int = 0) -> object:
                                 joint_names=list(plan.joint_names), points=points)
 
 
-def empty_trajectory(joint_names: tuple[str, ...] = topics.ARM_JOINTS) -> object:
-    """The stop command: a trajectory without points (the arm holds where it is)."""
-    return _T[JOINT_TRAJECTORY](header=messages.header(0), joint_names=list(joint_names),
-                                points=[])
+def empty_trajectory(joint_names: tuple[str, ...] = topics.ARM_JOINTS,
+                     stamp_ns: int = 0) -> object:
+    """The stop command: a trajectory without points (the arm holds where it is), stamped
+    when it was decided (a stop wins over every trajectory that starts before its stamp)."""
+    return _T[JOINT_TRAJECTORY](header=messages.header(stamp_ns),
+                                joint_names=list(joint_names), points=[])
 
 
 def is_stop(msg: object) -> bool:

@@ -3,7 +3,8 @@
 The arm's geometry is never typed here: it comes from example-robot-data's xarm7.urdf
 (gnfactor_ros.robot_description). This file holds what the executor plans under: the joint limits
 (validated against the URDF's by `XArm7Model`, they may only be tighter), the TCP offset of the
-gripper in use, the workspace box, and the solver, path, timing and gripper settings.
+gripper in use, the workspace box, what the whole arm must stay out of (table, obstacles, with
+the gripper's boxes), and the solver, path, timing and gripper settings.
 `load_motion_config` rejects unknown keys by name, so a typo never falls back to a default.
 """
 
@@ -87,6 +88,80 @@ class WorkspaceConfig:
                 f'workspace box {self.box_min}, {self.box_max}: expected 3 numbers each')
         for axis, (lo, hi) in enumerate(zip(self.box_min, self.box_max)):
             require(lo < hi, f'workspace axis {"xyz"[axis]}: min {lo} >= max {hi}')
+
+
+@dataclass(frozen=True)
+class BoxConfig:
+    """An axis-aligned box: in the robot base frame (an obstacle) or the flange frame (a
+    gripper part, whose geometry the URDF lacks)."""
+
+    name: str
+    box_min: tuple[float, float, float]
+    box_max: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        lo, hi = tuple(map(float, self.box_min)), tuple(map(float, self.box_max))
+        require(len(lo) == 3 and len(hi) == 3 and all(map(math.isfinite, lo + hi))
+                and all(a < b for a, b in zip(lo, hi)),
+                f'box {self.name!r}: box_min={list(lo)}, box_max={list(hi)}: expected 3 finite '
+                'numbers each, min < max')
+        object.__setattr__(self, 'box_min', lo)
+        object.__setattr__(self, 'box_max', hi)
+
+
+def _boxes(values: object, name: str) -> tuple[BoxConfig, ...]:
+    if isinstance(values, Mapping) or not isinstance(values, (list, tuple)):
+        raise ConfigError(f'collision.{name}={values!r}: expected a list of boxes '
+                          '{name, box_min, box_max}')
+    boxes = []
+    for value in values:
+        if isinstance(value, BoxConfig):
+            boxes.append(value)
+            continue
+        keys = set(value) if isinstance(value, Mapping) else set()
+        if keys != {'name', 'box_min', 'box_max'}:
+            raise ConfigError(f'collision.{name} entry {value!r}: expected the keys name, '
+                              'box_min, box_max')
+        boxes.append(BoxConfig(str(value['name']), tuple(value['box_min']),
+                               tuple(value['box_max'])))
+    return tuple(boxes)
+
+
+@dataclass(frozen=True)
+class CollisionConfig:
+    """What the planner keeps the whole arm out of, at every path sample (motion/collision.py).
+
+    The table is the plane z = table_z of the base frame; obstacles are fixed boxes of the cell
+    (base frame). Links keep margin_m from both, the gripper's finger envelope finger_margin_m
+    (fingers touch the table when they grasp a block lying on it). The gripper is not in the
+    URDF: its parts are boxes in the flange frame, `fingers` naming the finger envelope.
+    """
+
+    table_z: float = 0.0
+    margin_m: float = 0.01
+    finger_margin_m: float = 0.0
+    exempt_links: tuple[str, ...] = ('link_base',)
+    obstacles: tuple[BoxConfig, ...] = ()
+    gripper: tuple[BoxConfig, ...] = (
+        BoxConfig('gripper_body', (-0.04, -0.058, 0.0), (0.04, 0.058, 0.13)),
+        BoxConfig('fingers', (-0.011, -0.052, 0.13), (0.011, 0.052, 0.19)))
+    fingers: str = 'fingers'
+
+    def __post_init__(self) -> None:
+        require(all(math.isfinite(v) for v in (self.table_z, self.margin_m,
+                                               self.finger_margin_m)),
+                f'collision table_z={self.table_z}, margin_m={self.margin_m}, '
+                f'finger_margin_m={self.finger_margin_m}: expected finite numbers')
+        require(self.margin_m >= 0, f'collision.margin_m={self.margin_m}: expected >= 0')
+        object.__setattr__(self, 'obstacles', _boxes(self.obstacles, 'obstacles'))
+        object.__setattr__(self, 'gripper', _boxes(self.gripper, 'gripper'))
+        object.__setattr__(self, 'exempt_links', tuple(self.exempt_links))
+        names = [b.name for b in self.gripper]
+        require(len(set(names)) == len(names), f'collision.gripper names {names}: expected '
+                'distinct names')
+        require(not self.fingers or self.fingers in names,
+                f'collision.fingers={self.fingers!r}: expected one of the gripper boxes '
+                f'{names} (or empty)')
 
 
 @dataclass(frozen=True)
@@ -176,6 +251,7 @@ class MotionConfig:
     robot: RobotConfig = field(default_factory=RobotConfig)
     limits: LimitsConfig = field(default_factory=LimitsConfig)
     workspace: WorkspaceConfig = field(default_factory=WorkspaceConfig)
+    collision: CollisionConfig = field(default_factory=CollisionConfig)
     ik: IKConfig = field(default_factory=IKConfig)
     path: PathConfig = field(default_factory=PathConfig)
     timing: TimingConfig = field(default_factory=TimingConfig)

@@ -24,6 +24,7 @@ class Refusal(enum.Enum):
     SINGULARITY = 'singularity'                # the path comes too close to a singularity
     JOINT_JUMP = 'joint_jump'                  # consecutive samples need a joint flip
     LINE_DEVIATION = 'line_deviation'          # cannot keep the TCP on the line within budget
+    ARM_COLLISION = 'arm_collision'            # a link or the gripper would hit table/obstacle
     TIMING = 'timing'                          # no time parameterization within the limits
 
 

@@ -4,12 +4,18 @@ Order of the checks, cheapest first, each refusing with its reason and nothing p
 request sanity (sizes, NaN/inf, a usable quaternion, current joints within limits) ->
 the target inside the workspace box -> an IK solution for the target (warm start, then seeded
 restarts: UNREACHABLE otherwise) -> the sampled straight path (joint limit, singularity, joint
-jump, line deviation) -> the timing (joint velocity, acceleration and jerk limits).
+jump, line deviation) -> the whole arm at every path sample and midpoint against the table and
+the fixed obstacles (ARM_COLLISION naming the part and the sample; motion/collision.py; the
+start itself is exempt: it is where the arm already is, and a move away must stay possible)
+-> the timing (joint velocity, acceleration and jerk limits). The timing keeps the geometric
+path, so the samples checked are the motion executed.
 
 The workspace box (config workspace.box_min/max) is in the robot base frame (the URDF root) and
 bounds the TARGET: the box is convex, so a path from a start inside it stays inside; a start
 outside it (e.g. the home pose) may move in. It is the motion config's own setting, unrelated to
 the policy's voxel scene bounds (config/model_*.yaml: per cell; the paper config keeps RLBench's).
+The box bounds the TCP only: a TCP inside it with the gripper pointing up puts the flange under
+the table, which is what the collision check is for.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ import logging
 
 import numpy as np
 
+from gnfactor_ros.motion.collision import ArmCollisionModel, path_configurations
 from gnfactor_ros.motion.config import MotionConfig
 from gnfactor_ros.motion.ik import IKSolver
 from gnfactor_ros.motion.linear_path import LinearPathSampler
@@ -25,6 +32,7 @@ from gnfactor_ros.motion.plan import (GripperCommand, JointTrajectoryPlan, PlanR
                                       PlanStats, Refusal)
 from gnfactor_ros.motion.robot import Pose, pose_error, XArm7Model
 from gnfactor_ros.motion.timing import PathTimer
+from gnfactor_ros.robot_description import xarm7_urdf_path
 
 LOG = logging.getLogger(__name__)
 # Current joints may sit this far outside a limit (encoder noise) and are clamped onto it.
@@ -55,6 +63,8 @@ class LinearMotionPlanner:
         self.ik = IKSolver(self.model)
         self.sampler = LinearPathSampler(self.model, self.ik)
         self.timer = PathTimer(self.model)
+        self.collision = ArmCollisionModel(self.model.model, xarm7_urdf_path(),
+                                           config.robot.flange_frame, config.collision)
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -124,6 +134,11 @@ class LinearMotionPlanner:
         path = self.sampler.sample(q_start, target)
         if not path.ok:
             return self._refuse(path.refusal, path.message)
+        s, qs = path_configurations(path.spline.knots, path.spline)
+        found = self.collision.first_collision(qs[1:])        # the start is exempt
+        if found is not None:
+            return self._refuse(Refusal.ARM_COLLISION, self.collision.describe(
+                found, len(s), float(s[found.sample + 1]), offset=1))
         timed = self.timer.time(path.spline, path.length_m, path.rotation_rad)
         stats = PlanStats(path_samples=len(path.spline.knots),
                           line_deviation_m=path.line_deviation_m, length_m=path.length_m,

@@ -4,7 +4,8 @@ Thin over gnfactor_ros.suite.executor (MotionExecutor: the state machine and eve
 with request_steps, the episodes of a real cell with suite.episodes.CellEpisodes.
 Subscribes /gnfactor/keyframe, /xarm/joint_states, /xarm/gripper_states, the emergency stop
 (and /instruction with request_steps); publishes the trajectory controller's JointTrajectory
-(stamp 0 = start now; empty = stop), /xarm/gripper_command (Float64 drive target), the latched
+(stamped with its start, trajectory_lead_s ahead; empty = stop, stamped now),
+/xarm/gripper_command (Float64 drive target), the latched
 /gnfactor/motion_status (and /gnfactor/step_request with request_steps).
 """
 
@@ -105,10 +106,10 @@ class LinearMotionExecutorNode(SuiteNode):
     def _apply(self, out: Outputs) -> None:
         """Publish what the state machine decided, in order: stop, trajectory, gripper, status."""
         if out.stop:
-            self._trajectory(tm.empty_trajectory(self.logic.joint_names))
+            self._trajectory(tm.empty_trajectory(self.logic.joint_names, self.now_ns()))
             self.health.count('stops')
         if out.trajectory is not None:
-            self._trajectory(tm.trajectory_msg(out.trajectory))
+            self._trajectory(tm.trajectory_msg(out.trajectory, round(out.start * 1e9)))
             self.health.count('trajectories')
         if out.gripper is not None:
             self._gripper(tm.gripper_command_msg(out.gripper))

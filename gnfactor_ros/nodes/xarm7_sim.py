@@ -7,6 +7,8 @@ With scene 'cell' it also publishes the cameras, /instruction, /calibration,
 /sim/object_descriptions and /sim/episode (msgs_doc/topics.md), runs the episodes through
 /gnfactor/step_request and /gnfactor/motion_status, writes results_path and exits 0 at the end.
 Stamps are the node clock (scene: the episode's start on the node clock + sim time).
+A trajectory runs from its header stamp, and one that is stale, superseded by a stop, too far
+ahead, or beyond the joint limits is refused with its cause (sim/live.py, motion/standin.py).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from gnfactor_ros.sim.live import LiveCell, StandInArm, XArm7SimConfig
 from gnfactor_ros.suite.episodes import episode_plan, SceneEpisodes
 from gnfactor_ros.suite.protocol import (GRIPPER_COMMAND, MOTION_STATUS, MotionStatus,
                                          STEP_REQUEST, TRAJECTORY)
+from gnfactor_ros.suite.rejection import Rejected
 
 
 class XArm7SimNode(SuiteNode):
@@ -49,12 +52,15 @@ class XArm7SimNode(SuiteNode):
         else:
             self.runner = None
             self.arm = StandInArm(motion, finger_travel_m=sim.gripper.finger_travel_m,
-                                  start_ns=self.now_ns())
+                                  start_ns=self.now_ns(),
+                                  trajectory_stale_s=c.trajectory_stale_s,
+                                  max_start_ahead_s=c.max_start_ahead_s)
             period = 1.0 / c.state_hz
         self._out = {s.name: self.raw_publisher(s.name, s.msgtype, qos.from_bag(s.qos))
                      for s in specs}
         self._out[STEP_REQUEST] = self.raw_publisher(STEP_REQUEST, messages.STRING, qos.LATCHED)
-        self.raw_subscription(TRAJECTORY, tm.JOINT_TRAJECTORY, qos.STATE, self._on_trajectory)
+        self.raw_subscription(TRAJECTORY, tm.JOINT_TRAJECTORY, qos.STATE, self._on_trajectory,
+                              sent_ns=True)
         self.raw_subscription(GRIPPER_COMMAND, tm.FLOAT64, qos.STATE, self._on_gripper)
         # Any publisher QoS, the latched one from before start-up too (ros.qos).
         self.emergency_stop_subscription(self._on_estop)
@@ -82,7 +88,8 @@ class XArm7SimNode(SuiteNode):
             raise StartupError(str(error)) from None
         cell = SimCell(config=sim, motion_config=motion, render='none')
         live = LiveCell(cell, cameras=c.cameras, orbit=c.orbit, segmentation=c.segmentation,
-                        max_lag_s=c.max_lag_s)
+                        max_lag_s=c.max_lag_s, trajectory_stale_s=c.trajectory_stale_s,
+                        max_start_ahead_s=c.max_start_ahead_s)
         return SceneEpisodes(live, plan, max_steps=c.max_steps, step_timeout_s=c.step_timeout_s)
 
     def _publish(self, items: list[tuple[str, object]]) -> None:
@@ -93,6 +100,7 @@ class XArm7SimNode(SuiteNode):
         now = self.now_ns()
         if self.runner is None:
             self._publish(self.arm.advance(now))
+            self._report()
             return
         if not self._running:
             if now - self._started_ns < self.config.start_delay_s * 1e9:
@@ -103,7 +111,14 @@ class XArm7SimNode(SuiteNode):
             return
         index = self.runner.index
         self._publish(self.runner.tick(now))
+        self._report()
         self._after(index)
+
+    def _report(self) -> None:
+        """Log and count what the arm did on its own (a stall halted its trajectory)."""
+        for notice in self.arm.take_notices():
+            self.health.count('stall_halts')
+            self.get_logger().warning(notice)
 
     def _after(self, index: int) -> None:
         if self.runner.index != index or self.runner.done:
@@ -138,19 +153,31 @@ class XArm7SimNode(SuiteNode):
         # before this publisher disappears (a launch ends when this node exits).
         self.create_timer(1.5, lambda: self.request_exit(0))
 
-    def _on_trajectory(self, msg: object) -> None:
-        text = self.arm.on_trajectory(msg, self.now_ns())
+    def _on_trajectory(self, msg: object, sent_ns: int) -> None:
+        try:
+            text = self.arm.on_trajectory(msg, self.now_ns(), sent_ns)
+        except Rejected as refused:
+            # Counted and logged (throttled) by guarded(); the latest reason stays on
+            # /diagnostics, the stand-in's explicit status of what it would not run.
+            self.health.info['last_refused_trajectory'] = f'[{refused.cause}] {refused}'
+            raise
+        finally:
+            self._report()
         self.health.count('trajectories')
         self.get_logger().info(f'trajectory accepted: {text}')
 
     def _on_gripper(self, msg: object) -> None:
-        drive = self.arm.on_gripper_command(msg, self.now_ns())
+        try:
+            drive = self.arm.on_gripper_command(msg, self.now_ns())
+        finally:
+            self._report()
         self.health.count('gripper_commands')
         self.get_logger().info(f'gripper to {drive:.3f} rad')
 
     def _on_estop(self, msg: object) -> None:
         now = self.now_ns()
         self.arm.on_emergency_stop(bool(msg.data), now)
+        self._report()
         self.health.fault = 'emergency stop active' if msg.data else ''
         self.get_logger().warning(f'emergency stop {"ACTIVE: halted" if msg.data else "released"}'
                                   f' at {now} ns')

@@ -101,15 +101,23 @@ class SuiteNode(Node):
         return publish
 
     def raw_subscription(self, topic: str, msgtype: str, qos: QoSProfile,
-                         callback: Callable[[object], None]) -> object:
-        """Subscribe with `callback(msg)` on rosbags message objects; bad input is rejected."""
-        def on_raw(raw: bytes) -> None:
+                         callback: Callable[..., None], *, sent_ns: bool = False) -> object:
+        """Subscribe with `callback(msg)` on rosbags message objects; bad input is rejected.
+
+        sent_ns=True: `callback(msg, sent_ns)` with the DDS source timestamp (when the
+        publisher sent it, ns; 0 when the middleware gives none).
+        """
+        def handle(raw: bytes, *extra: int) -> None:
             try:
                 msg = messages.deserialize(raw, msgtype)
             except Exception as error:        # noqa: BLE001 - any decoding failure is bad input
                 self.reject('undecodable', f'{topic}: cannot deserialize {msgtype}: {error}')
                 return
-            self.guarded(callback, msg, where=topic)
+            self.guarded(callback, msg, *extra, where=topic)
+
+        def with_info(raw: bytes, info: dict) -> None:      # rclpy passes MessageInfo to a
+            handle(raw, int((info or {}).get('source_timestamp') or 0))   # 2-argument callback
+        on_raw = with_info if sent_ns else handle
         return self.create_subscription(message_class(msgtype), topic, on_raw, qos, raw=True)
 
     def emergency_stop_subscription(self, callback: Callable[[object], None]) -> None:

@@ -11,14 +11,21 @@ a bag carry identical messages):
   through an XArm7StandIn on sim time (motion.plan.sample_plan at every physics step, exactly
   what physics.follow writes), the fingers servo to the commanded drive. A lag beyond
   max_lag_s (a stalled process) is skipped, not replayed: the clock jumps, stamps stay monotonic.
-Both check a trajectory as the arm's controller would (joint names, sizes, NaN, limits, the first
-point at the current joints, not busy: the stand-in's checks) and reject it with a cause; an
-empty trajectory stops and holds; the emergency stop halts at once (the next state holds) and
-rejects motion until it is released.
+Both check a trajectory as the arm's controller would (joint names, sizes, NaN, the position,
+velocity and acceleration limits of the motion as executed, the first point at the current
+joints, not busy: the stand-in's checks) and reject it with a cause; an empty trajectory stops
+and holds; the emergency stop halts at once (the next state holds) and rejects motion until it
+is released. When a trajectory may run is motion.trajectory_gate's: it starts at its header
+stamp (a future one waits, up to max_start_ahead_s), one whose start is older than
+trajectory_stale_s on receipt is refused, a stop wins over every trajectory that started before
+it (one issued before the running trajectory arrived cancels it as if handled first), and a
+stall of this process longer than trajectory_stale_s halts the running trajectory where the
+arm was before the stall (`notices` says so, for the node to log and count).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,6 +37,7 @@ from gnfactor_ros.motion.config import MotionConfig
 from gnfactor_ros.motion.plan import GripperCommand
 from gnfactor_ros.motion.robot import XArm7Model
 from gnfactor_ros.motion.standin import XArm7StandIn
+from gnfactor_ros.motion.trajectory_gate import TrajectoryGate
 from gnfactor_ros.sim import recorder
 from gnfactor_ros.sim.physics import CellPhysics
 from gnfactor_ros.suite.params import param
@@ -37,6 +45,10 @@ from gnfactor_ros.suite.rejection import Rejected
 
 Messages = recorder.Messages
 SCENES = ('', 'cell')
+# The gate's defaults (config/xarm7_sim.yaml sets the node's): the executor's stale_after_s,
+# and a second of queueing ahead (the executor stamps its trajectories 0.05 s ahead).
+TRAJECTORY_STALE_S = 0.25
+MAX_START_AHEAD_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -59,15 +71,23 @@ class XArm7SimConfig:
     orbit: bool = param('cell: publish the orbit views at rest frames')
     segmentation: bool = param('cell: publish segmentation images at rest frames')
     max_lag_s: float = param('cell: physics further behind the clock than this skips ahead')
+    trajectory_stale_s: float = param('a trajectory whose start (header stamp; 0: when it was '
+                                      'sent) is older than this on receipt is refused, and a '
+                                      'stall of this node longer than this halts the running '
+                                      'one')
+    max_start_ahead_s: float = param('a trajectory starting further in the future than this '
+                                     'is refused')
     results_path: str = param("cell: YAML results file written at the end ('' = none)")
     start_delay_s: float = param('cell: wait this long before the first episode')
 
     def __post_init__(self) -> None:
         if self.scene not in SCENES:
             raise ValueError(f'scene={self.scene!r}: expected one of {list(SCENES)}')
-        if not self.state_hz > 0 or not self.step_timeout_s > 0 or not self.max_lag_s > 0:
-            raise ValueError(f'state_hz={self.state_hz}, step_timeout_s={self.step_timeout_s},'
-                             f' max_lag_s={self.max_lag_s}: expected > 0')
+        for name in ('state_hz', 'step_timeout_s', 'max_lag_s', 'trajectory_stale_s',
+                     'max_start_ahead_s'):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f'{name}={value}: expected a finite number > 0')
         if self.max_steps < 1 or self.episodes_per_task < 1 or self.start_delay_s < 0:
             raise ValueError(f'max_steps={self.max_steps}, episodes_per_task='
                              f'{self.episodes_per_task}, start_delay_s={self.start_delay_s}: '
@@ -79,9 +99,14 @@ class XArm7SimConfig:
 class _ArmFrontEnd:
     """Trajectory / gripper / e-stop handling shared by both arms (times in sim seconds)."""
 
-    def __init__(self) -> None:
+    def __init__(self, *, trajectory_stale_s: float = TRAJECTORY_STALE_S,
+                 max_start_ahead_s: float = MAX_START_AHEAD_S) -> None:
         self.arm: XArm7StandIn | None = None
         self.halted = False
+        self.gate = TrajectoryGate(stale_after_s=trajectory_stale_s,
+                                   max_start_ahead_s=max_start_ahead_s)
+        self.notices: list[str] = []          # stall halts, for the node to log and count
+        self._received_ns = -1                 # when the running trajectory was received
 
     def _time(self, now_ns: int) -> float:
         raise NotImplementedError
@@ -92,27 +117,52 @@ class _ArmFrontEnd:
     def _freeze_gripper(self, t: float) -> None:
         raise NotImplementedError
 
-    def on_trajectory(self, msg: object, now_ns: int) -> str:
-        """Start (or, empty, stop) a trajectory; Rejected with a cause when it cannot run."""
+    def _wake(self, now_ns: int) -> None:
+        """Before anything else at now_ns: after a stall, hold where the stall began."""
+        gap = self.gate.clock(now_ns)
+        if gap and self.arm is not None and self.arm.moving:
+            # The arm got no setpoints while this process stood still: it is where the last
+            # state was, and the plan is not resumed (whatever the executor did meanwhile).
+            self.arm.halt(self.arm.time, gripper=False)
+            self.notices.append(f'stalled for {gap:.3f} s (> trajectory_stale_s '
+                                f'{self.gate.stale_after_ns * 1e-9:g} s): the trajectory it '
+                                'was running is dropped, the arm holds where it was')
+
+    def take_notices(self) -> list[str]:
+        notices, self.notices = self.notices, []
+        return notices
+
+    def on_trajectory(self, msg: object, now_ns: int, sent_ns: int = 0) -> str:
+        """Start (or, empty, stop) a trajectory; Rejected with a cause when it may not run.
+
+        sent_ns: when the publisher sent it (the DDS source timestamp; 0 = unknown), the start
+        of a trajectory stamped 0.
+        """
         self._ready()
+        self._wake(now_ns)
         t = self._time(now_ns)
+        stamp = messages.stamp_ns(msg)
         if tm.is_stop(msg):
+            self.gate.stop(stamp, sent_ns, now_ns)
+            if self.arm.moving and self._received_ns > self.gate.last_stop_ns:
+                # Issued before the running trajectory even arrived (both queued by a stall,
+                # handled in turn): it wins as if handled first.
+                if self.arm.cancel(t):
+                    return 'empty trajectory issued before the running one arrived: cancelled'
             self.arm.halt(t, gripper=False)
             return 'empty trajectory: stopped, holding'
         if self.halted:
             raise Rejected('emergency_stop', 'trajectory while the emergency stop is active')
-        stamp = messages.stamp_ns(msg)
-        if stamp > now_ns:
-            raise Rejected('delayed_start', f'trajectory header stamp {stamp} is in the future '
-                           f'(now {now_ns}): only stamp 0 (start now) is supported')
         state = self.arm.state(t)
         plan = tm.plan_from_msg(msg, self.arm.joint_names, GripperCommand(
             state.gripper_open, state.gripper_position))
-        accepted = self.arm.execute(plan, t)
+        verdict = self.gate.admit(stamp, sent_ns, now_ns)
+        if not verdict.ok:
+            raise Rejected(verdict.cause, verdict.message)
+        accepted = self.arm.execute(plan, t, start=t + (verdict.start_ns - int(now_ns)) * 1e-9)
         if not accepted.accepted:
-            busy = accepted.reason.startswith('busy')
-            raise Rejected('busy' if busy else 'invalid_trajectory',
-                           f'trajectory rejected: {accepted.reason}')
+            raise Rejected(accepted.cause, f'trajectory rejected: {accepted.reason}')
+        self._received_ns = int(now_ns)
         return accepted.reason
 
     def _ready(self) -> None:
@@ -121,6 +171,7 @@ class _ArmFrontEnd:
 
     def on_gripper_command(self, msg: object, now_ns: int) -> float:
         self._ready()
+        self._wake(now_ns)
         drive = tm.gripper_command_from_msg(msg)
         if self.halted:
             raise Rejected('emergency_stop', 'gripper command while the emergency stop is active')
@@ -129,6 +180,7 @@ class _ArmFrontEnd:
 
     def on_emergency_stop(self, active: bool, now_ns: int) -> None:
         """True: halt arm and gripper where they are now and stay halted until False."""
+        self._wake(now_ns)
         if active and not self.halted and self.arm is not None:
             t = self._time(now_ns)
             self.arm.halt(t)
@@ -139,8 +191,11 @@ class _ArmFrontEnd:
 class StandInArm(_ArmFrontEnd):
     """The kinematic xArm7 stand-in on the node's clock (no scene)."""
 
-    def __init__(self, config: MotionConfig, *, finger_travel_m: float, start_ns: int) -> None:
-        super().__init__()
+    def __init__(self, config: MotionConfig, *, finger_travel_m: float, start_ns: int,
+                 trajectory_stale_s: float = TRAJECTORY_STALE_S,
+                 max_start_ahead_s: float = MAX_START_AHEAD_S) -> None:
+        super().__init__(trajectory_stale_s=trajectory_stale_s,
+                         max_start_ahead_s=max_start_ahead_s)
         self.arm = XArm7StandIn(config, now=0.0)
         self.model = XArm7Model(config)
         self.finger_travel_m = finger_travel_m
@@ -160,6 +215,7 @@ class StandInArm(_ArmFrontEnd):
 
     def advance(self, now_ns: int) -> Messages:
         """One state tick stamped now_ns."""
+        self._wake(now_ns)
         state = self.arm.state(self._time(now_ns))
         q = np.array(state.positions)                                  # (7,)
         pose = self.model.fk(q)
@@ -174,8 +230,11 @@ class LiveCell(_ArmFrontEnd):
     """A SimCell stepped in real time (see the module docstring); also its tick listener."""
 
     def __init__(self, cell: object, *, cameras: bool = True, orbit: bool = False,
-                 segmentation: bool = False, max_lag_s: float = 0.5) -> None:
-        super().__init__()
+                 segmentation: bool = False, max_lag_s: float = 0.5,
+                 trajectory_stale_s: float = TRAJECTORY_STALE_S,
+                 max_start_ahead_s: float = MAX_START_AHEAD_S) -> None:
+        super().__init__(trajectory_stale_s=trajectory_stale_s,
+                         max_start_ahead_s=max_start_ahead_s)
         self.cell = cell
         self.cameras, self.orbit, self.segmentation = cameras, orbit, segmentation
         self.max_lag_s = max_lag_s
@@ -223,6 +282,7 @@ class LiveCell(_ArmFrontEnd):
 
     def advance(self, now_ns: int) -> Messages:
         """Step physics up to now_ns; the messages of the state ticks and frames passed."""
+        self._wake(now_ns)
         physics = self.physics
         dt_ns = int(round(physics.model.opt.timestep * 1e9))
         target = (int(now_ns) - self.epoch_ns) // dt_ns

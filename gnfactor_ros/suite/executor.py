@@ -7,7 +7,9 @@ clock), so tests drive it without sleeping.
   step runs ('busy'), during an emergency stop, without joint states or with stale ones (none
   received for stale_after_s), or outside the workspace box. Else plan from the latest joints:
   a refusal -> 'refused' (reason = the planner's Refusal value); a plan -> the trajectory is
-  sent, 'executing', phase moving.
+  sent stamped to start trajectory_lead_s from now (the arm waits for its start, so delivery
+  latency never starts it part-way; a stalled arm can tell it is stale), 'executing', phase
+  moving.
 - tick (monitor_hz) while moving: e-stop -> stop (an empty trajectory) + 'stopped'
   'emergency_stop'; joint states stale -> stop + 'stopped' 'joint_states_stale'; at the goal
   (every joint within goal_tolerance_rad, at rest, the plan's duration elapsed) -> if the
@@ -50,6 +52,8 @@ class ExecutorConfig:
                                              'rejected')
     stale_after_s: float = param('joint states older than this are stale: keyframes are '
                                  'rejected and a running motion is stopped')
+    trajectory_lead_s: float = param('a trajectory is stamped to start this long after it is '
+                                     'sent (the arm holds until its stamp)')
     monitor_hz: float = param('rate of the execution monitor')
     arrival_timeout_s: float = param('a motion not at its goal this long after its planned '
                                      'duration is stopped (goal_timeout)')
@@ -77,6 +81,11 @@ class ExecutorConfig:
                 raise ValueError(f'{name}={getattr(self, name)}: expected > 0')
         if self.max_steps < 1:
             raise ValueError(f'max_steps={self.max_steps}: expected >= 1')
+        lead = self.trajectory_lead_s
+        if not (math.isfinite(lead) and 0 <= lead < self.stale_after_s):
+            # A start further ahead than the stale window could outlive a stop decision.
+            raise ValueError(f'trajectory_lead_s={lead}: expected >= 0 and < stale_after_s '
+                             f'({self.stale_after_s})')
 
 
 @dataclass(frozen=True)
@@ -85,6 +94,7 @@ class Outputs:
 
     stop: bool = False                          # an empty JointTrajectory (hold now)
     trajectory: JointTrajectoryPlan | None = None
+    start: float = 0.0                          # the trajectory's start (its header stamp), s
     gripper: float | None = None                # drive_joint target, rad
     status: MotionStatus | None = None
     rejection: Rejected | None = None           # counted on /diagnostics by the node
@@ -167,8 +177,9 @@ class MotionExecutor:
         if not result.ok:
             return Outputs(status=MotionStatus(e, s, 'refused', result.refusal.value,
                                                result.message))
-        self.phase, self.current, self.plan, self._sent_at = 'moving', keyframe, result.plan, now
-        return Outputs(trajectory=result.plan,
+        start = now + c.trajectory_lead_s
+        self.phase, self.current, self.plan, self._sent_at = 'moving', keyframe, result.plan, start
+        return Outputs(trajectory=result.plan, start=start,
                        status=MotionStatus(e, s, 'executing', '', result.message))
 
     def fault(self, now: float) -> str:
