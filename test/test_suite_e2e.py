@@ -122,6 +122,10 @@ def test_three_640x480_cameras_at_30hz_ingest_keeps_up_or_drops_counted(tmp_path
         early = _rss_mb(ingest.pid)
         started, clouds_before = time.monotonic(), len(probe.messages(protocol.POINTS))
         time.sleep(8.0)
+        # Liveness, not speed (speed is the benchmark's): clouds keep coming under the load,
+        # however slowly a loaded CI machine makes them.
+        wait_for(lambda: len(probe.messages(protocol.POINTS)) >= clouds_before + 3, 120,
+                 'clouds to keep coming', tuple(nodes))
         rate = (len(probe.messages(protocol.POINTS)) - clouds_before) / (
             time.monotonic() - started)
         late = _rss_mb(ingest.pid)
@@ -141,10 +145,8 @@ def test_three_640x480_cameras_at_30hz_ingest_keeps_up_or_drops_counted(tmp_path
     rejected = sum(int(v) for k, v in values.items() if k.startswith('rejected.'))
     # Every colour frame that arrived became a cloud, was superseded, rejected or still waits.
     assert abs(received - clouds - dropped - rejected) <= 6, values
-    # Either it keeps up with 30 Hz or it drops old frames by design, and counts every one.
-    # The rate only shows it keeps going (a quiet run here gives 4.7-13.6/s; speed is for the
-    # benchmark): another job on this 2-core machine took it to 3.0/s.
-    assert rate > 1.0, f'{rate:.1f} clouds/s'
+    # Either it keeps up with 30 Hz or it drops old frames by design, and counts every one
+    # (a quiet run here gives 4.7-13.6 clouds/s; two evaluations beside it, 0.1/s).
     assert clouds > 0 and (rate > 25.0 or dropped > 0), values
     assert late - early < 60.0, f'ingest memory grew {early:.0f} -> {late:.0f} MB'
     print(f'load: {rate:.1f} clouds/s; frames in {received}, clouds {clouds}, dropped '

@@ -385,10 +385,11 @@ def comparison_markdown(config: LearningBenchConfig, outcomes: dict[str, PolicyO
              + '. Success rate (%), mean ± std over seeds.', '']
     for variant in gn.results.variants():
         a, b = _success(gn, variant), _success(pa, variant)
+        lines += [f'## Variant `{variant}`', '']
         if variant in config.generalization:
             lines += [f'Generalization: {config.generalization_episodes} episodes per task, '
                       'seed 0 (std 0).', '']
-        lines += [f'## Variant `{variant}`', '',
+        lines += [
                   '| task | PerAct | GNFactor | GNFactor / PerAct |', '|---|---:|---:|---:|']
         for task in [t for t in a if t != ALL] + [ALL]:
             label = f'**{task}**' if task == ALL else task
@@ -399,8 +400,7 @@ def comparison_markdown(config: LearningBenchConfig, outcomes: dict[str, PolicyO
     paper = PAPER_RLBENCH
     lines += [f'Paper reference (RLBench, 10 tasks, 20 demos each, 100k steps on GPUs): PerAct '
               f'{paper["peract"]}%, GNFactor {paper["gnfactor"]}%, '
-              f'{ratio_text(paper["gnfactor"], paper["peract"])}.', '',
-              '## Training and offline keyframe metrics (held-out demo bags)', '']
+              f'{ratio_text(paper["gnfactor"], paper["peract"])}.', '']
     general = [v for v in gn.results.variants() if v in config.generalization]
     if general:
         mean_gn = np.mean([_success(gn, v)[ALL][0] for v in general])
@@ -430,7 +430,8 @@ def comparison_markdown(config: LearningBenchConfig, outcomes: dict[str, PolicyO
                          f"{100 * off['translation_within_1cm']:.1f}% | "
                          f"{100 * off['rotation_within_10deg']:.1f}% | "
                          f"{100 * off['gripper_accuracy_keyframe']:.1f}% |")
-    lines += ['', '| policy | training time | action loss (last 50 logs) '
+    lines += ['', '## Training and offline keyframe metrics (held-out demo bags)', '',
+              '| policy | training time | action loss (last 50 logs) '
               '| translation error median (cm) '
               '| rotation accuracy | gripper accuracy | forced-contact episodes |',
               '|---|---:|---:|---:|---:|---:|---:|']
