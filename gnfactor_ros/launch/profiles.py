@@ -12,6 +12,10 @@ ROS 2 install):
 
 Each node also reads its own config/<node>.yaml; the profile only overrides. `--set
 node.param=value` on the command line overrides the profile (values parsed as YAML).
+
+load_profile checks every node's merged parameters (config/<node>.yaml + profile + --set)
+against the node's config dataclass, as the node itself will: an unknown name, a wrong type,
+a float that is not finite or a value out of range is refused before any node starts.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ import yaml
 
 from gnfactor_ros.launch.process import NODES
 from gnfactor_ros.paths import config_dir
+from gnfactor_ros.suite.params import load_node_config
 
 PROFILES = ('replay', 'sim', 'real')
 
@@ -67,6 +72,24 @@ def load_profile(name: str, overrides: list[str] | tuple[str, ...] = ()) -> Prof
         if node not in nodes:
             raise ValueError(f'--set {item!r}: node {node!r} is not in profile '
                              f'{path.stem!r} (its nodes: {list(nodes)})')
-        nodes[node][param] = yaml.safe_load(value)
-    return Profile(name=path.stem, description=str(data.get('description', '')),
-                   until=str(data.get('until') or ''), nodes=nodes)
+        try:
+            nodes[node][param] = yaml.safe_load(value)
+        except yaml.YAMLError as error:
+            problem = str(getattr(error, 'problem', '') or 'not valid YAML')
+            raise ValueError(f'--set {item!r}: value {value!r} is not valid YAML '
+                             f'({problem})') from None
+    profile = Profile(name=path.stem, description=str(data.get('description', '')),
+                      until=str(data.get('until') or ''), nodes=nodes)
+    validate_profile(profile)
+    return profile
+
+
+def validate_profile(profile: Profile) -> None:
+    """Each node's config built from its YAML defaults plus the profile's parameters, as the
+    node will build it; the first bad one raises ValueError naming the node and parameter."""
+    from gnfactor_ros.suite.node_docs import config_class      # imports the nodes' logic
+    for node, params in profile.nodes.items():
+        try:
+            load_node_config(config_class(node), node, params)
+        except (ValueError, TypeError, FileNotFoundError) as error:
+            raise ValueError(f'profile {profile.name!r}, node {node}: {error}') from None

@@ -87,7 +87,24 @@ class SuiteNode(Node):
                 # A params file's `[]` reaches rclpy untyped (PARAMETER_NOT_SET).
                 value = default
             values[name] = list(value) if isinstance(value, (list, tuple)) else value
+        self._refuse_unknown_overrides(config_cls)
         return build_config(config_cls, values)
+
+    def _refuse_unknown_overrides(self, config_cls: type) -> None:
+        """A `-p` or params-file name the node does not declare is a typo, not a no-op.
+
+        rclpy keeps such overrides aside without a word (allow_undeclared_parameters is off):
+        here they are refused by name, with the known ones. rclpy's own parameters
+        (use_sim_time, ...) are declared by then; qos_overrides.* are rclpy's too.
+        """
+        overrides = getattr(self, '_parameter_overrides', None) or {}
+        unknown = sorted(name for name in overrides if not self.has_parameter(name)
+                         and not name.startswith('qos_overrides.'))
+        if unknown:
+            known = sorted(field_types(config_cls)) + sorted(
+                name for name in self._parameters if name not in field_types(config_cls))
+            raise ValueError(f'{config_cls.__name__}: unknown parameters {unknown} '
+                             f'(known: {", ".join(known)})')
 
     # -- messages ----------------------------------------------------------------------------
     def raw_publisher(self, topic: str, msgtype: str,

@@ -17,6 +17,7 @@ from the values it got: command-line `-p` overrides land here too.
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from pathlib import Path
@@ -63,7 +64,8 @@ def node_defaults(node: str, path: Path | None = None) -> dict[str, Any]:
 
 
 def _coerce(cls: type, name: str, kind: type, value: Any) -> Any:
-    """The value as the field's type; ints are accepted for floats (`-p rate:=2`)."""
+    """The value as the field's type; ints are accepted for floats (`-p rate:=2`); a float
+    must be finite (`.inf` / `.nan` would switch checks such as `value > limit` off)."""
     where = f'{cls.__name__}.{name}={value!r}'
     origin = typing.get_origin(kind)
     if origin in (list, tuple):
@@ -73,6 +75,8 @@ def _coerce(cls: type, name: str, kind: type, value: Any) -> Any:
         return tuple(_coerce(cls, name, item, v) for v in value)
     if kind is float and isinstance(value, int) and not isinstance(value, bool):
         return float(value)
+    if kind is float and isinstance(value, float) and not math.isfinite(value):
+        raise ValueError(f'{where}: expected a finite number')
     if kind in _SCALARS and type(value) is not kind:
         raise ValueError(f'{where}: expected {kind.__name__}, got {type(value).__name__}')
     if isinstance(kind, types.UnionType) or kind not in _SCALARS:
@@ -81,13 +85,17 @@ def _coerce(cls: type, name: str, kind: type, value: Any) -> Any:
 
 
 def build_config(cls: type[C], values: dict[str, Any]) -> C:
-    """cls(**values) with types coerced; unknown or missing names raise ValueError."""
+    """cls(**values) with types coerced, floats finite, then the dataclass's own checks
+    (`__post_init__`); unknown or missing names raise ValueError naming them and the known
+    ones."""
     kinds = field_types(cls)
     unknown = sorted(set(values) - set(kinds))
     missing = sorted(set(kinds) - set(values))
     if unknown or missing:
-        raise ValueError(f'{cls.__name__}: unknown parameters {unknown}, missing {missing} '
-                         f'(expected exactly {sorted(kinds)})')
+        problems = ([f'unknown parameters {unknown}'] if unknown else []) + (
+            [f'missing {missing}'] if missing else [])
+        raise ValueError(f'{cls.__name__}: {", ".join(problems)} '
+                         f'(known: {", ".join(sorted(kinds))})')
     return cls(**{name: _coerce(cls, name, kinds[name], values[name]) for name in kinds})
 
 
