@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from gnfactor_ros.cli.main import main
 from gnfactor_ros.model.config import load_config
 from gnfactor_ros.model.policy import GNFactorPolicy
@@ -57,6 +59,22 @@ def test_bad_config_is_one_clear_line_through_the_console_script():
                             text=True, env=env, timeout=120)
     assert result.returncode == 2
     assert "'nope' not found" in result.stderr and 'Traceback' not in result.stderr
+
+
+@pytest.mark.parametrize('profile, override, name', [
+    ('replay', 'policy.top_kk=5', "'top_kk'"),
+    ('sim', 'linear_motion_executor.stale_after_s=.inf', 'stale_after_s=inf'),
+])
+def test_launch_refuses_a_bad_parameter_in_one_line_before_any_node_starts(
+        tmp_path, profile, override, name):
+    result = subprocess.run([str(GNFACTOR), 'launch', profile, '--set', override,
+                             '--out', str(tmp_path / 'run'), '--timeout', '30'],
+                            capture_output=True, text=True, env=dict(os.environ), timeout=180)
+    assert result.returncode != 0
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and name in lines[0] and 'Traceback' not in result.stderr, (
+        result.stderr)
+    assert 'started' not in result.stdout and not (tmp_path / 'run').exists(), result.stdout
 
 
 def test_bench_rejects_an_unknown_group(capsys):

@@ -35,6 +35,21 @@ def test_overrides_apply_and_bad_ones_name_the_problem():
         load_profile('moon')
 
 
+@pytest.mark.parametrize('name, override, match', [
+    ('replay', 'policy.top_kk=5',
+     r"node policy: PolicyConfig: unknown parameters \['top_kk'\] \(known: .*top_k,"),
+    ('sim', 'linear_motion_executor.stale_after_s=.inf', 'stale_after_s=inf: expected a finite'),
+    ('sim', 'linear_motion_executor.workspace_min=[.nan,-0.5,0.0]',
+     'workspace_min=nan: expected a finite'),
+    ('real', 'linear_motion_executor.monitor_hz=0', r'monitor_hz=0.0: expected > 0'),
+    ('replay', 'bag_play.rate=fast', r"rate='fast': expected float"),
+    ('replay', 'policy.top_k=[1,', r"--set 'policy.top_k=\[1,': value '\[1,' is not valid YAML"),
+])
+def test_the_merged_parameters_of_every_node_are_checked_before_launch(name, override, match):
+    with pytest.raises(ValueError, match=match):
+        load_profile(name, [override])
+
+
 def _answer(demo, step, *, shift=0.0, episode=0):
     target = demo.steps[step]
     return KeyframeCommand(episode, step, target.position + np.array([shift, 0, 0]),

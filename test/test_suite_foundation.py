@@ -11,7 +11,8 @@ from gnfactor_ros.launch.process import node_command, ros_environment
 from gnfactor_ros.ros.node import message_class
 from gnfactor_ros.suite import protocol
 from gnfactor_ros.suite.health import diagnostic_values, Health, OK, WARN
-from gnfactor_ros.suite.params import build_config, load_node_config, node_defaults, param
+from gnfactor_ros.suite.params import (build_config, load_node_config, node_defaults,
+                                       node_file, param)
 
 
 @dataclass(frozen=True)
@@ -47,6 +48,72 @@ def test_node_defaults_reads_ros_params_files(tmp_path):
         node_defaults('example', path)
     with pytest.raises(FileNotFoundError, match='missing.yaml'):
         node_defaults('example', tmp_path / 'missing.yaml')
+
+
+@dataclass(frozen=True)
+class FloatsConfig:
+    rate: float = param('a rate')
+    box: tuple[float, ...] = param('a box')
+
+
+@pytest.mark.parametrize('values, match', [
+    ({'rate': 1.0, 'box': [0.0], 'rat': 2.0},
+     r"unknown parameters \['rat'\] \(known: box, rate\)"),
+    ({'rate': 1.0}, r"missing \['box'\] \(known: box, rate\)"),
+    ({'rate': float('inf'), 'box': []}, r'FloatsConfig.rate=inf: expected a finite number'),
+    ({'rate': -float('inf'), 'box': []}, r'rate=-inf: expected a finite number'),
+    ({'rate': float('nan'), 'box': []}, r'rate=nan: expected a finite number'),
+    ({'rate': 1.0, 'box': [0.0, float('nan')]}, r'box=nan: expected a finite number'),
+])
+def test_build_config_refuses_unknown_names_and_non_finite_floats(values, match):
+    with pytest.raises(ValueError, match=match):
+        build_config(FloatsConfig, values)
+
+
+def test_load_node_config_refuses_unknown_or_non_finite_overrides_of_a_node(tmp_path):
+    from gnfactor_ros.suite.executor import ExecutorConfig
+    good = load_node_config(ExecutorConfig, 'linear_motion_executor')
+    assert good.stale_after_s > 0
+    with pytest.raises(ValueError, match=r"unknown parameters \['stale_after'\] \(known: .*"
+                                         r"stale_after_s"):
+        load_node_config(ExecutorConfig, 'linear_motion_executor', {'stale_after': 1.0})
+    with pytest.raises(ValueError, match='stale_after_s=inf: expected a finite number'):
+        load_node_config(ExecutorConfig, 'linear_motion_executor',
+                         {'stale_after_s': float('inf')})
+    with pytest.raises(ValueError, match='workspace_min=nan: expected a finite number'):
+        load_node_config(ExecutorConfig, 'linear_motion_executor',
+                         {'workspace_min': [float('nan'), 0.0, 0.0]})
+    with pytest.raises(ValueError, match='monitor_hz=0.0: expected > 0'):     # __post_init__
+        load_node_config(ExecutorConfig, 'linear_motion_executor', {'monitor_hz': 0})
+    path = tmp_path / 'linear_motion_executor.yaml'
+    path.write_text(node_file('linear_motion_executor').read_text() + '    top_kk: 5\n')
+    with pytest.raises(ValueError, match=r"unknown parameters \['top_kk'\]"):
+        load_node_config(ExecutorConfig, 'linear_motion_executor', path=path)
+
+
+@pytest.mark.parametrize('args, match', [
+    (['-p', 'finish_grac_s:=1.0'], r"unknown parameters \['finish_grac_s'\] \(known: bag, "),
+    (['-p', 'finish_grace_s:=.inf'], 'finish_grace_s=inf: expected a finite number'),
+    (['-p', 'finish_grace_s:=-1.0'], r'finish_grace_s=-1.0: expected >= 0'),
+])
+def test_a_node_refuses_unknown_and_bad_ros_args_parameters(tmp_path, monkeypatch, args, match):
+    import rclpy
+    from gnfactor_ros.ros.node import StartupError, SuiteNode
+    from gnfactor_ros.suite.monitor import SuiteMonitorConfig
+    monkeypatch.setenv('ROS_LOG_DIR', str(tmp_path))
+    rclpy.init(args=['node', '--ros-args', '--params-file',
+                     str(node_file('suite_monitor')), *args])
+    try:
+        with pytest.raises(StartupError, match=match):
+            SuiteNode('suite_monitor', SuiteMonitorConfig)
+        rclpy.shutdown()
+        rclpy.init(args=['node', '--ros-args', '--params-file', str(node_file('suite_monitor')),
+                         '-p', 'mode:=sim'])
+        node = SuiteNode('suite_monitor', SuiteMonitorConfig)      # declared names: accepted
+        assert node.config.mode == 'sim'
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
 
 
 def test_health_counts_and_reports_through_real_diagnostic_msgs():
