@@ -4,9 +4,12 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.rosbag2 import Reader
+from rosbags.rosbag2.errors import ReaderError
 
+from gnfactor_ros.cli.main import main
 from gnfactor_ros.data import messages, topics
 from gnfactor_ros.data.bag_reader import read_messages
 from gnfactor_ros.ros import qos
@@ -155,3 +158,41 @@ def test_missing_bag_and_used_output_exit_1_naming_the_path(tmp_path):
     assert '/no/such/bag_folder_xyz' in play.output()
     assert str(used) in record.output() and 'not an empty folder' in record.output()
     assert (used / 'metadata.yaml').read_text() == 'not ours'
+
+
+def test_sigkilled_recording_keeps_its_flushed_chunks_after_reindex(tmp_path):
+    """bag_record flushes a chunk about every 0.5 s: killed mid-stream, the bag is unreadable
+    until `gnfactor bag reindex`, then holds a prefix of what was published that includes
+    everything published a good while before the kill (a loose bound, not a timing test)."""
+    domain, log = private_domain_id(), tmp_path / 'log'
+    use_domain(domain, log)
+    output = tmp_path / 'killed'
+    record = start_node('bag_record', domain, log, output=str(output),
+                        topics=[topics.JOINT_STATES])
+    probe, sent = Probe(), []                  # (time.monotonic() at publish, index)
+    try:
+        probe.subscribe(DIAGNOSTICS, DIAGNOSTIC_ARRAY, qos.STATE)
+        # Deep enough that DDS keeps every message for a recorder stalled by a busy machine.
+        deep = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+        publish = probe.publisher(topics.JOINT_STATES, messages.JOINT_STATE, deep)
+        wait_for(lambda: matched_topics(probe) == 1, 20, 'bag_record matching', (record,))
+        wait_for(lambda: publish.publisher.get_subscription_count() == 1, 20, 'subscription')
+        for index in range(200):               # about 4 s at 50 Hz; the index in the stamp
+            publish(messages.joint_state(topics.ARM_JOINTS, np.zeros(7), None, index))
+            sent.append((time.monotonic(), index))
+            time.sleep(0.02)
+        record.process.kill()                  # SIGKILL while messages are still arriving
+        record.process.wait(10)
+    finally:
+        probe.close()
+        record.stop()
+    mcap = output / f'{output.name}.mcap'
+    assert not (output / 'metadata.yaml').exists()
+    with pytest.raises(ReaderError):
+        Reader(mcap).open()                    # no summary, no footer
+    assert main(['bag', 'reindex', str(output)]) == 0
+    kept = [messages.stamp_ns(item.msg)
+            for item in read_messages(output, {topics.JOINT_STATES})]
+    assert kept == list(range(len(kept)))      # in order, none lost before the cut
+    early = sum(1 for t, _ in sent if t < sent[-1][0] - 2.0)    # 2 s before the kill
+    assert early <= len(kept) <= len(sent), (early, len(kept), len(sent))

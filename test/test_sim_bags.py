@@ -210,3 +210,26 @@ def test_every_demo_step_of_the_shipped_bags_has_extra_views_at_its_observation_
         missing += [(bag.name, k) for k, step in enumerate(demo_episode(bag).steps)
                     if step.observe_after_ns + 1 not in extra]
     assert missing == []
+
+
+def test_sim_record_refuses_an_existing_bag_in_one_line_and_resumes(tmp_path, capsys):
+    from gnfactor_ros.sim.demos import demo_paths
+    first, unfinished, new = demo_paths('push_button', 3, tmp_path, first_seed=3)
+    args = ['sim', 'record', '--task', 'push_button', '--out', str(tmp_path), '--no-orbit',
+            '--first-seed', '3', '--episodes']
+    assert main([*args, '1']) == 0
+    recorded = {f.name: f.read_bytes() for f in first.iterdir()}
+    capsys.readouterr()
+    assert main([*args, '3']) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and 'Traceback' not in err
+    assert str(first) in err and '--resume' in err
+    assert sorted(tmp_path.iterdir()) == [first]                  # nothing recorded
+    # A crash mid-episode leaves a bag folder with a partial .mcap and no metadata.yaml.
+    unfinished.mkdir()
+    (unfinished / f'{unfinished.name}.mcap').write_bytes(b'\x89MCAP0\r\n')
+    assert main([*args, '3', '--resume']) == 0
+    assert '3/3 successful (1 recorded before)' in capsys.readouterr().out
+    assert {f.name: f.read_bytes() for f in first.iterdir()} == recorded   # kept as it was
+    assert all((p / 'metadata.yaml').is_file() for p in (unfinished, new))
+    assert load_episode(unfinished).instruction

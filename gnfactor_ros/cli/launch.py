@@ -9,8 +9,9 @@ from pathlib import Path
 import yaml
 
 from gnfactor_ros.launch.launcher import handle_stop_signals, Launcher
-from gnfactor_ros.launch.profiles import load_profile, PROFILES
+from gnfactor_ros.launch.profiles import load_profile, Profile, PROFILES
 from gnfactor_ros.launch.summary import format_summary, plot_summary
+from gnfactor_ros.suite.params import load_node_config
 
 HELP = ('start the node suite as separate processes: replay (a shipped bag drives it open loop), '
         'sim (closed loop on the simulated cell) or real (cameras and arm from outside)')
@@ -32,6 +33,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='stop everything after this many seconds (default: none)')
 
 
+def check_replay_bags(profile: Profile) -> list[str]:
+    """Before any node starts: BadBag (one line) when bag_play's bag, or every bag of its
+    folder, is bad; else a line per bad bag of the folder, which the nodes skip."""
+    if 'bag_play' not in profile.nodes:
+        return []
+    from gnfactor_ros.data.bag_check import refuse_if_none_readable, split_bad
+    from gnfactor_ros.suite.bag_play import BagPlayConfig, bag_sequence, resolve_bag
+    config = load_node_config(BagPlayConfig, 'bag_play', profile.nodes['bag_play'])
+    paths = bag_sequence(resolve_bag(config.bag))
+    good, bad = split_bad(paths)
+    refuse_if_none_readable(paths, bad)
+    return [f'{error} (skipped: {len(good)} of {len(paths)} bags play)' for error in bad]
+
+
 def run(args: argparse.Namespace) -> int:
     handle_stop_signals()        # Ctrl-C, SIGTERM and SIGHUP all stop every node in order
     overrides = list(args.set)
@@ -45,10 +60,13 @@ def run(args: argparse.Namespace) -> int:
     if 'suite_monitor' in profile.nodes:
         overrides.append(f'suite_monitor.summary_path={summary_path}')
     profile = load_profile(args.profile, overrides)
+    skipped = check_replay_bags(profile)
     if summary_path.exists():
         summary_path.unlink()
     launcher = Launcher(profile, domain_id=args.domain_id, log_dir=args.out.resolve() / 'ros')
     print(f'[launch] profile {profile.name}: {profile.description}', flush=True)
+    for line in skipped:
+        print(f'[launch] bad bag: {line}', flush=True)
     result = launcher.run(timeout_s=args.timeout)
     if summary_path.is_file():
         summary = yaml.safe_load(summary_path.read_text())

@@ -6,12 +6,12 @@ import argparse
 import logging
 import sys
 
-from gnfactor_ros.cli import bench, demo, info, launch, sim, train
+from gnfactor_ros.cli import bag, bench, demo, info, launch, sim, train
 from gnfactor_ros.cli import eval as eval_cli      # not `eval`: keep the builtin unshadowed
 from gnfactor_ros.runtime import keep_freed_memory
 
 SUBCOMMANDS = {'launch': launch, 'demo': demo, 'info': info, 'bench': bench, 'sim': sim,
-               'train': train, 'eval': eval_cli}
+               'train': train, 'eval': eval_cli, 'bag': bag}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -31,8 +31,9 @@ def main(argv: list[str] | None = None) -> int:
                         format='%(levelname)s %(name)s: %(message)s')
     try:
         return int(SUBCOMMANDS[args.command].run(args) or 0)
-    except (ValueError, KeyError, FileNotFoundError) as error:
-        # Bad input from the user: one clear line, no traceback (use -v for it).
+    except (ValueError, KeyError, FileNotFoundError, FileExistsError) as error:
+        # Bad input from the user (an existing output included): one clear line, no
+        # traceback (use -v for it).
         if args.verbose:
             raise
         print(f'gnfactor {args.command}: error: {error}', file=sys.stderr)

@@ -28,6 +28,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              'variation seed mod the task\'s variation count)')
     record.add_argument('--no-orbit', action='store_true',
                         help='skip the 19 orbit views (smaller bags without field supervision)')
+    record.add_argument('--resume', action='store_true',
+                        help='continue a recording into --out that stopped part way: keep its '
+                             'complete bags, record the missing and unfinished ones (without '
+                             'it an existing bag is refused)')
 
 
 def _tasks(names: list[str]) -> list[str]:
@@ -42,7 +46,7 @@ def _tasks(names: list[str]) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     from gnfactor_ros.sim.cell import SimCell
-    from gnfactor_ros.sim.demos import record_demos
+    from gnfactor_ros.sim.demos import demo_paths, record_demos, refuse_existing
     from gnfactor_ros.sim.tasks import TASKS, VARIANTS, variation_count
     if args.sim_command == 'tasks':
         for name, cls in TASKS.items():
@@ -55,17 +59,23 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f'--episodes {args.episodes}: expected >= 1')
     if args.variant not in VARIANTS:
         raise ValueError(f'--variant {args.variant!r}: expected one of {list(VARIANTS)}')
+    tasks = _tasks(args.task)
+    if not args.resume:              # refuse before recording anything, for every task
+        refuse_existing([p for task in tasks for p in demo_paths(
+            task, args.episodes, args.out, variant=args.variant, first_seed=args.first_seed)])
     cell = SimCell(render='none')
     failed = 0
     try:
-        for task in _tasks(args.task):
+        for task in tasks:
             results = record_demos(task, args.episodes, args.out, variant=args.variant,
                                    first_seed=args.first_seed, orbit=not args.no_orbit,
-                                   cell=cell)
+                                   cell=cell, resume=args.resume)
             ok = sum(r.success for r in results)
             failed += len(results) - ok
             size = sum(f.stat().st_size for r in results for f in r.bag.iterdir()) / 1e6
-            print(f'{task}: {ok}/{len(results)} successful, {size:.1f} MB in {args.out}')
+            kept = sum(r.recorded_before for r in results)
+            resumed = f' ({kept} recorded before)' if kept else ''
+            print(f'{task}: {ok}/{len(results)} successful{resumed}, {size:.1f} MB in {args.out}')
     finally:
         cell.close()
     return 1 if failed else 0

@@ -4,6 +4,7 @@
 one frame per colour image of the policy camera, each with the joint and gripper state of the
 same stamp (the simulated cell stamps them identically; on a real cell the latest state at or
 before the image is taken). Keyframe discovery and training samples run on these frames.
+A bag that cannot be read raises data.bag_check.BadBag (one line: the bag and the problem).
 """
 
 from __future__ import annotations
@@ -13,10 +14,9 @@ from pathlib import Path
 from typing import Iterator
 
 import numpy as np
-import yaml
-from rosbags.rosbag2 import Reader
 
 from gnfactor_ros.data import messages, topics
+from gnfactor_ros.data.bag_check import BadBag, load_metadata, open_bag, raw_messages
 from gnfactor_ros.data.calibration import Calibration
 
 
@@ -30,28 +30,31 @@ class BagMessage:
 
 def read_messages(path: Path, only: set[str] | None = None) -> Iterator[BagMessage]:
     """Messages of a bag in log-time order, optionally only those of some topics."""
-    with Reader(Path(path)) as reader:
+    with open_bag(Path(path)) as reader:
         connections = [c for c in reader.connections if only is None or c.topic in only]
         if not connections:
             return
-        for connection, log_time, raw in reader.messages(connections=connections):
-            yield BagMessage(connection.topic, connection.msgtype, log_time,
-                             messages.deserialize(raw, connection.msgtype))
+        for connection, log_time, raw in raw_messages(reader, path, connections):
+            try:
+                msg = messages.deserialize(raw, connection.msgtype)
+            except Exception as error:   # noqa: BLE001 - whatever garbage CDR makes it raise
+                raise BadBag(path, f'corrupt: a {connection.topic} message at log time '
+                                   f'{log_time} is not a valid {connection.msgtype} '
+                                   f'({type(error).__name__})') from None
+            yield BagMessage(connection.topic, connection.msgtype, log_time, msg)
 
 
 def bag_topics(path: Path) -> dict[str, str]:
     """Topic name -> message type of a bag."""
-    with Reader(Path(path)) as reader:
+    with open_bag(Path(path)) as reader:
         return {c.topic: c.msgtype for c in reader.connections}
 
 
 def custom_data(path: Path) -> dict[str, str]:
     """The custom_data mapping of a rosbag2 folder's metadata.yaml (empty when none)."""
-    meta_path = Path(path) / 'metadata.yaml'
-    if not meta_path.is_file():
+    if not Path(path).is_dir():
         return {}
-    meta = yaml.safe_load(meta_path.read_text())
-    return dict(meta['rosbag2_bagfile_information'].get('custom_data') or {})
+    return dict(load_metadata(Path(path)).get('custom_data') or {})
 
 
 @dataclass(frozen=True)

@@ -4,6 +4,11 @@ The bag is what `ros2 bag record -s mcap` writes: rosbag2 metadata version 9, CD
 ros2msg schemas of the Jazzy typestore, the offered QoS of each topic (so a replay re-creates
 latched topics as latched), and mcap chunks compressed with zstd (rosbag2's 'zstd_fast'
 storage preset does the same; every mcap reader, rosbag2's included, reads them).
+
+Crashes: rosbags writes metadata.yaml and the mcap summary only at close(), and keeps the open
+chunk (up to 1 MiB) in memory. flush() closes that chunk and hands the file's buffer to the OS,
+so a process killed afterwards (SIGKILL, the OOM killer) leaves every flushed message in
+complete chunks; `gnfactor bag reindex` (data/bag_reindex.py) makes such a bag readable again.
 """
 
 from __future__ import annotations
@@ -56,6 +61,16 @@ class BagWriter:
         if topic not in self._connections:
             raise KeyError(f'topic {topic!r} was not declared: call add_topic first')
         self._writer.write(self._connections[topic], int(log_time_ns), raw)
+
+    def flush(self) -> None:
+        """Close the open chunk and write the file buffer to the OS (no fsync: this survives a
+        killed process, not a power cut). Each flush ends a zstd chunk, so flush about once a
+        second, not per message. Uses the storage of rosbags 0.11 (no public flush there);
+        test_bag_reindex checks that a flushed chunk is in the file."""
+        storage = self._writer.storage
+        if storage.chunk.msgs:            # a chunk with messages (schemas alone can wait)
+            storage.close_chunk()
+        storage.bio.flush()
 
     def set_custom_data(self, key: str, value: str) -> None:
         self._writer.set_custom_data(key, value)

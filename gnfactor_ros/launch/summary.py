@@ -37,6 +37,9 @@ def format_summary(summary: dict) -> str:
                 for r in [*replay['per_task'], replay['all']]]
         out += _table(['task', 'answered', 'translation err cm (median)',
                        'rotation err deg (median)', 'rotation acc', 'gripper acc'], rows)
+        if replay.get('bad_bags'):
+            out += ['', f'bad bags skipped ({len(replay["bad_bags"])}):']
+            out += [f'- {line}' for line in replay['bad_bags']]
     if summary.get('motion'):
         out += ['', 'motion: ' + ', '.join(f'{k} {v}' for k, v in summary['motion'].items())]
         if summary.get('refusals'):

@@ -6,6 +6,9 @@ topics (/instruction, /calibration) are transient local again, and publishes the
 bytes (never deserialized). The Player runs on a worker thread while the main thread spins:
 sleeping to each message's due time and reading the mcap never delay the executor
 (diagnostics, shutdown), and rclpy publishers are thread safe.
+
+A bad bag in a folder (data.bag_check.BadBag) is logged with its reason, counted (bags_bad in
+/diagnostics) and skipped; the rest play. A bad bag given alone cannot start the node.
 """
 
 from __future__ import annotations
@@ -44,14 +47,19 @@ class BagPlay(SuiteNode):
             self._outputs[topic] = self.create_publisher(msg_class, topic,
                                                          qos.from_bag(spec.qos))
         self._status = self.raw_publisher(BAG_PLAY_STATUS, messages.STRING, qos.LATCHED)
+        for bad in plan.bad:
+            self.get_logger().error(f'skipping {bad}')
+            self.health.count('bags_bad')
         self.player = Player(self.config, plan, self._publish, status=self._status,
-                             health=self.health, wall_ns=self.now_ns)
+                             health=self.health, wall_ns=self.now_ns,
+                             report=self.get_logger().error)
         self._thread = threading.Thread(target=self._play, name='bag_play', daemon=True)
         self._thread.start()
         self.get_logger().info(
-            f'playing {len(plan.bags)} bag(s) from {plan.bags[0].path}: {len(plan.sources)} '
-            f'topics at rate {self.config.rate}, restamp={self.config.restamp}, '
-            f'loop={self.config.loop}')
+            f'playing {len(plan.bags)} bag(s) from {plan.bags[0].path}'
+            + (f' ({len(plan.bad)} bad skipped)' if plan.bad else '')
+            + f': {len(plan.sources)} topics at rate {self.config.rate}, '
+            f'restamp={self.config.restamp}, loop={self.config.loop}')
 
     def _publish(self, topic: str, raw: bytes) -> None:
         self._outputs[topic].publish(raw)
@@ -71,7 +79,9 @@ class BagPlay(SuiteNode):
         for publisher in [*self._outputs.values(), self._status.publisher]:
             if publisher.qos_profile.reliability == ReliabilityPolicy.RELIABLE:
                 publisher.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT_S))
-        self.get_logger().info(f'done: {self.player.published} messages published')
+        bad = len(self.player.plan.bad) + len(self.player.bad)
+        self.get_logger().info(f'done: {self.player.published} messages published'
+                               + (f', {bad} bad bag(s) skipped' if bad else ''))
         if self.config.exit_when_done:
             self.request_exit(0)
 

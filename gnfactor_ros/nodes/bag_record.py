@@ -4,7 +4,9 @@ Thin over gnfactor_ros.suite.bag_record: contract topics are subscribed at start
 the graph shows a publisher (polled every DISCOVERY_PERIOD_S); each message's CDR bytes are
 queued as received, with log time = receive time, and written by the Recorder's thread. The
 bag is closed in destroy_node, which run_node calls on Ctrl-C, SIGTERM and shutdown alike, so
-metadata.yaml is always complete. Messages per topic are counted on /diagnostics.
+metadata.yaml is then complete; a SIGKILL skips it, and the chunks the Recorder flushed about
+every 0.5 s are read back by `gnfactor bag reindex` (msgs_doc/topics.md, Bags). Messages per
+topic are counted on /diagnostics.
 """
 
 from __future__ import annotations

@@ -15,6 +15,7 @@ import yaml
 
 from gnfactor_ros.core.action_coding import ActionCoder
 from gnfactor_ros.data import messages, topics
+from gnfactor_ros.data.bag_check import BadBag, refuse_if_none_readable
 from gnfactor_ros.model.config import load_config
 from gnfactor_ros.ros import qos
 from gnfactor_ros.ros.node import run_node, StartupError, SuiteNode
@@ -33,12 +34,11 @@ class SuiteMonitor(SuiteNode):
         self.scorer = None
         if cfg.mode == 'replay':
             try:
-                paths = bag_sequence(resolve_bag(cfg.bag))
-                demos = [demo_episode(path) for path in paths]
+                demos, bad = self._demos(bag_sequence(resolve_bag(cfg.bag)))
             except (ValueError, FileNotFoundError) as error:
                 raise StartupError(f'replay bags {cfg.bag!r}: {error}') from None
             scene = load_config(cfg.model_config).scene
-            self.scorer = ReplayScorer(demos, ActionCoder(scene))
+            self.scorer = ReplayScorer(demos, ActionCoder(scene), bad=bad)
             self.get_logger().info(f'replay: {len(demos)} demo bags, '
                                    f'{sum(len(d.steps) for d in demos)} keyframe steps')
         self._request = self.raw_publisher(protocol.STEP_REQUEST, messages.STRING, qos.LATCHED)
@@ -54,6 +54,20 @@ class SuiteMonitor(SuiteNode):
         self.raw_subscription(protocol.BAG_PLAY_STATUS, messages.STRING, qos.LATCHED,
                               self._on_bag_status)
         self.create_timer(1.0, self._tick)
+
+    def _demos(self, paths: list[Path]) -> tuple[list, tuple[str, ...]]:
+        """The demos of the readable bags and the reasons of the bad ones (bag_play skips
+        those too); BadBag when a single bag, or every bag, is bad."""
+        demos, bad = [], []
+        for path in paths:
+            try:
+                demos.append(demo_episode(path))
+            except BadBag as error:
+                bad.append(error)
+        refuse_if_none_readable(paths, bad)
+        for error in bad:
+            self.get_logger().error(f'skipping {error}')
+        return demos, tuple(str(e) for e in bad)
 
     def _on_keyframe(self, msg: object) -> None:
         keyframe = protocol.KeyframeCommand.from_msg(msg)

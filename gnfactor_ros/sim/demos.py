@@ -1,14 +1,24 @@
-"""Scripted-expert episodes on the simulated cell, optionally recorded as demo bags."""
+"""Scripted-expert episodes on the simulated cell, optionally recorded as demo bags.
+
+Bags are never overwritten. A recording that stopped part way (a crash, Ctrl-C) resumes with
+resume=True: a bag with its metadata.yaml is complete (rosbags writes it last, at close) and is
+kept; a bag folder without one is the episode that was being recorded, and is recorded again
+(equal seeds give equal episodes). Resuming assumes the same options (orbit) as the first run.
+"""
 
 from __future__ import annotations
 
 import logging
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+import yaml
 from tqdm import tqdm
 
 from gnfactor_ros.core.action_coding import ContinuousAction
+from gnfactor_ros.data.bag_reader import custom_data
 from gnfactor_ros.sim.cell import SimCell
 from gnfactor_ros.sim.recorder import EpisodeRecorder, keyframe_dict
 from gnfactor_ros.sim.tasks import task_class
@@ -29,6 +39,7 @@ class EpisodeResult:
     duration_s: float                           # simulated time
     frames: int                                 # camera frames recorded (0 when not recording)
     bag: Path | None
+    recorded_before: bool = False               # resumed: the bag was there, complete
 
 
 def bag_name(task: str, variation: int, seed: int, variant: str = 'train') -> str:
@@ -68,14 +79,56 @@ def run_expert_episode(cell: SimCell, task: str, variation: int, seed: int, *,
                          recorder.frames if recorder else 0, bag)
 
 
+def demo_paths(task: str, episodes: int, out: Path, *, variant: str = 'train',
+               first_seed: int = 0) -> list[Path]:
+    """The bags record_demos writes: seeds first.., variation = seed mod the task's count."""
+    count = len(task_class(task).variations)
+    return [Path(out) / bag_name(task, seed % count, seed, variant)
+            for seed in range(first_seed, first_seed + episodes)]
+
+
+def refuse_existing(paths: list[Path]) -> None:
+    """FileExistsError (one line naming the first) when any of these bags exists."""
+    existing = [p for p in paths if p.exists()]
+    if existing:
+        raise FileExistsError(f'{existing[0]} exists already ({len(existing)} of {len(paths)} '
+                              f'bags): bags are never overwritten; resume (--resume) keeps '
+                              f'the complete ones and records the rest')
+
+
+def recorded_result(path: Path) -> EpisodeResult:
+    """The result of a complete demo bag, from its metadata (the /sim/episode summary)."""
+    summary = yaml.safe_load(custom_data(path)['episode'])
+    keyframes = tuple(ContinuousAction(np.array(k['position']), np.array(k['quaternion_xyzw']),
+                                       k['gripper_open'], k['ignore_collision'])
+                      for k in summary['expert_keyframes'])
+    return EpisodeResult(summary['task'], summary['variation'], summary['variant'],
+                         summary['seed'], summary['instruction'], summary['success'], keyframes,
+                         (), summary['duration_s'], summary['camera_frames'], path,
+                         recorded_before=True)
+
+
+def _remove_unfinished(path: Path) -> None:
+    """Remove a bag folder the recorder left without metadata.yaml, and nothing else."""
+    if not path.is_dir() or any(f.suffix not in ('.mcap', '.tmp') for f in path.iterdir()):
+        raise FileExistsError(f'{path} exists and is not an unfinished demo bag: remove it or '
+                              f'record into another folder')
+    LOG.warning('%s: unfinished (no metadata.yaml), recording it again', path)
+    shutil.rmtree(path)
+
+
 def record_demos(task: str, episodes: int, out: Path, *, variant: str = 'train',
                  first_seed: int = 0, orbit: bool = True, progress: bool = True,
-                 cell: SimCell | None = None) -> list[EpisodeResult]:
-    """`episodes` expert demos of `task` as bags under `out`, cycling through its variations."""
+                 cell: SimCell | None = None, resume: bool = False) -> list[EpisodeResult]:
+    """`episodes` expert demos of `task` as bags under `out`, cycling through its variations;
+    an existing bag is refused before anything is recorded, unless resume (module docstring)."""
     if episodes < 1:
         raise ValueError(f'episodes={episodes}: expected >= 1')
     count = len(task_class(task).variations)
     out = Path(out)
+    paths = demo_paths(task, episodes, out, variant=variant, first_seed=first_seed)
+    if not resume:
+        refuse_existing(paths)
     out.mkdir(parents=True, exist_ok=True)
     own = cell is None
     cell = cell or SimCell(render='none')
@@ -83,10 +136,13 @@ def record_demos(task: str, episodes: int, out: Path, *, variant: str = 'train',
     try:
         bar = tqdm(range(episodes), desc=f'record {task}', unit='episode', disable=not progress)
         for i in bar:
-            seed = first_seed + i
-            variation = seed % count
-            path = out / bag_name(task, variation, seed, variant)
-            results.append(run_expert_episode(cell, task, variation, seed, variant=variant,
+            seed, path = first_seed + i, paths[i]
+            if (path / 'metadata.yaml').is_file():
+                results.append(recorded_result(path))
+                continue
+            if path.exists():
+                _remove_unfinished(path)
+            results.append(run_expert_episode(cell, task, seed % count, seed, variant=variant,
                                               bag=path, orbit=orbit))
             bar.set_postfix(success=f'{sum(r.success for r in results)}/{len(results)}')
     finally:

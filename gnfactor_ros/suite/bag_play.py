@@ -2,7 +2,9 @@
 
 - Which bags: a rosbag2 folder, a bare .mcap, or a folder of bags played in sorted order as
   consecutive episodes (resolve_bag, bag_sequence); which topics, under which names
-  (select_topics, parse_remaps, plan_playback).
+  (select_topics, parse_remaps, plan_playback). In a folder, a bad bag (data.bag_check.BadBag:
+  truncated, empty, corrupt metadata.yaml) is left out and kept in PlayPlan.bad, so a replay
+  reports it and plays the rest; one bad bag given alone, or a folder of only bad ones, refuses.
 - When: message k is due at play_start + (log_time_k - bag_start) / rate on a monotonic clock
   (PlaySchedule). The Player sleeps until each message is due and never skips one; a message
   published after its due time counts its lateness.
@@ -22,10 +24,11 @@ from pathlib import Path
 from typing import Callable, Iterable
 
 from rosbags.interfaces import Qos
-from rosbags.rosbag2 import Reader
 from rosbags.typesys.store import Nodetype
 
 from gnfactor_ros.data import messages
+from gnfactor_ros.data.bag_check import (BadBag, find_bags, open_bag,
+                                         refuse_if_none_readable)
 from gnfactor_ros.paths import share_dir
 from gnfactor_ros.suite.params import param
 
@@ -117,7 +120,7 @@ def bag_sequence(path: Path) -> list[Path]:
     path = Path(path)
     if is_bag(path):
         return [path]
-    bags = sorted(p for p in path.iterdir() if is_bag(p)) if path.is_dir() else []
+    bags = find_bags(path) if path.is_dir() else []
     if not bags:
         raise FileNotFoundError(f'bag {path}: not a rosbag2 folder (no metadata.yaml), not an '
                                 f'.mcap, and no bags inside')
@@ -141,7 +144,8 @@ class BagInfo:
 
 
 def bag_info(path: Path) -> BagInfo:
-    with Reader(Path(path)) as reader:
+    """Times, count and topics of a bag; BadBag when it cannot be read."""
+    with open_bag(Path(path)) as reader:
         topics = tuple(BagTopic(c.topic, c.msgtype, (c.ext.offered_qos_profiles or [None])[0])
                        for c in reader.connections)
         return BagInfo(Path(path), reader.start_time, reader.end_time, reader.message_count,
@@ -153,12 +157,25 @@ class PlayPlan:
     bags: tuple[BagInfo, ...]
     outputs: dict[str, BagTopic]    # published topic -> its type and QoS
     sources: dict[str, str]         # bag topic -> published topic (selected topics only)
+    bad: tuple[BadBag, ...] = ()    # bags of the folder left out, with why
+
+
+def readable_bags(paths: list[Path]) -> tuple[tuple[BagInfo, ...], tuple[BadBag, ...]]:
+    """(the bags that open, the BadBag of each that does not); BadBag when none opens."""
+    bags, bad = [], []
+    for path in paths:
+        try:
+            bags.append(bag_info(path))
+        except BadBag as error:
+            bad.append(error)
+    refuse_if_none_readable(paths, bad)
+    return tuple(bags), tuple(bad)
 
 
 def plan_playback(config: BagPlayConfig, cwd: Path | None = None) -> PlayPlan:
     """Bags, publishers and topic mapping of a config; ValueError/FileNotFoundError naming
-    an unknown topic, a type conflict between bags, or a missing bag."""
-    bags = tuple(bag_info(p) for p in bag_sequence(resolve_bag(config.bag, cwd=cwd)))
+    an unknown topic, a type conflict between bags, or a missing bag (BadBag: unreadable)."""
+    bags, bad = readable_bags(bag_sequence(resolve_bag(config.bag, cwd=cwd)))
     remaps = parse_remaps(config.remap)
     recorded = {t.name for b in bags for t in b.topics}
     unknown = sorted((set(config.topics) | set(remaps)) - recorded)
@@ -180,7 +197,7 @@ def plan_playback(config: BagPlayConfig, cwd: Path | None = None) -> PlayPlan:
                 raise ValueError(f'topic {out}: {first.msgtype} in one bag, '
                                  f'{by_name[name].msgtype} in {bag.path}')
             sources[name] = out
-    return PlayPlan(bags, outputs, sources)
+    return PlayPlan(bags, outputs, sources, bad)
 
 
 # -- restamping ------------------------------------------------------------------------------

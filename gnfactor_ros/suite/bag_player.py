@@ -5,23 +5,27 @@ decompressing the mcap and sleeping until the next message never holds up the ex
 one thread sleeping to each due time is more precise than re-armed rclpy timers. It publishes
 through a `publish(topic, raw)` callback (rclpy publishers are thread safe) and is stopped by
 stop(), which also interrupts a sleep. With an injected clock and sleep it runs without ROS.
+A bag that turns out bad while playing (a corrupt chunk: data.bag_check.BadBag) is reported,
+counted as bags_bad and left; the next bag plays, as plan_playback does with unreadable ones.
 """
 
 from __future__ import annotations
 
 import itertools
+import logging
 import threading
 import time
 from typing import Callable
 
 import yaml
-from rosbags.rosbag2 import Reader
 
 from gnfactor_ros.data import messages
+from gnfactor_ros.data.bag_check import BadBag, open_bag, raw_messages
 from gnfactor_ros.suite.bag_play import (BagInfo, BagPlayConfig, HEADER_TYPES, PlayPlan,
                                          PlaySchedule, restamp_cdr)
 from gnfactor_ros.suite.health import Health
 
+LOG = logging.getLogger(__name__)
 PLAYING, DONE = 'playing', 'done'
 STATUS_KEYS = ('state', 'bag', 'index', 'count', 'offset_ns', 'messages', 'bag_start_ns',
                'rate')
@@ -51,7 +55,8 @@ class Player:
                  publish: Callable[[str, bytes], None], *, status: Callable[[object], None],
                  health: Health, wall_ns: Callable[[], int],
                  clock: Callable[[], float] = time.monotonic,
-                 sleep: Callable[[float], bool] | None = None) -> None:
+                 sleep: Callable[[float], bool] | None = None,
+                 report: Callable[[str], None] = LOG.error) -> None:
         self.config = config
         self.plan = plan
         self.publish = publish
@@ -61,7 +66,9 @@ class Player:
         self.clock = clock
         self._stop = threading.Event()
         self._sleep = sleep or self._stop.wait  # sleep(s) -> True when stopped meanwhile
+        self.report = report                  # one line per bag found bad while playing
         self.published = 0
+        self.bad: list[BadBag] = []
 
     def stop(self) -> None:
         self._stop.set()
@@ -92,11 +99,21 @@ class Player:
         return True
 
     def _play(self, index: int, bag: BagInfo) -> int | None:
-        """Play one bag; its restamp offset, or None when stopped."""
+        """Play one bag; its restamp offset (0 when it went bad), or None when stopped."""
+        try:
+            return self._play_bag(index, bag)
+        except BadBag as error:
+            self.bad.append(error)
+            self.health.count('bags_bad')
+            self.report(f'{error}: skipped the rest of it, {self.published} messages '
+                        f'published so far')
+            return 0
+
+    def _play_bag(self, index: int, bag: BagInfo) -> int | None:
         sources = self.plan.sources
-        with Reader(bag.path) as reader:
+        with open_bag(bag.path) as reader:
             connections = [c for c in reader.connections if c.topic in sources]
-            items = iter(reader.messages(connections=connections) if connections else ())
+            items = iter(raw_messages(reader, bag.path, connections) if connections else ())
             first = next(items, None)
             # The clock starts now: opening the bag (about 0.3 s) and its first chunk would
             # otherwise make the first messages late, and they would go out in a burst.

@@ -11,6 +11,11 @@ Writing happens on a writer thread (Recorder): the subscription callbacks only e
 CDR bytes with their receive time, so zstd chunk compression never stalls the executor (a
 stalled best-effort reader drops camera frames), and a Ctrl-C landing in a callback can never
 interrupt a half-written chunk. close() drains the queue and writes a complete metadata.yaml.
+
+A killed recorder (SIGKILL, the OOM killer) runs no close(): the writer thread therefore
+flushes the open chunk to the file every FLUSH_PERIOD_S, busy or idle, and such a bag loses
+at most about the last FLUSH_PERIOD_S (plus what was still queued) once `gnfactor bag reindex`
+has rebuilt its index and metadata.yaml.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ import logging
 import queue
 import re
 import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,6 +40,7 @@ logger = logging.getLogger(__name__)
 CELL_CAMERAS = ('front', 'left', 'right')
 RECORD_DEPTH = 100          # subscription history: a burst waits here instead of being dropped
 QUEUE_LIMIT = 1000          # messages waiting for the writer thread before new ones are dropped
+FLUSH_PERIOD_S = 0.5        # a chunk reaches the file at least this often (what a crash loses)
 _CAMERA_TOPIC = re.compile(r'^/([A-Za-z_]\w*)/(color|aligned_depth_to_color|segmentation)/')
 
 
@@ -136,17 +143,39 @@ class Recorder:
 
     def _write_loop(self) -> None:
         declared: set[str] = set()
-        while (item := self._queue.get()) is not None:
-            topic, raw, log_time_ns = item
+        flushed_at = time.monotonic()
+        while True:
             try:
-                if topic not in declared:
-                    self._writer.add_topic(self._specs[topic])
-                    declared.add(topic)
-                self._writer.write_raw(topic, raw, log_time_ns)
-                self.counts[topic] += 1
-            except Exception:             # noqa: BLE001 - keep draining; close() reports it
-                self.failures += 1
-                logger.exception('bag_record: cannot write a message of %s', topic)
+                # The timeout wakes an idle writer, so the last burst is flushed too.
+                item = self._queue.get(timeout=FLUSH_PERIOD_S)
+            except queue.Empty:
+                item = ()
+            if item is None:
+                return                    # close() writes the rest and the summary
+            if item:
+                self._write(item, declared)
+            if time.monotonic() - flushed_at >= FLUSH_PERIOD_S:
+                self._flush()
+                flushed_at = time.monotonic()
+
+    def _write(self, item: tuple[str, bytes, int], declared: set[str]) -> None:
+        topic, raw, log_time_ns = item
+        try:
+            if topic not in declared:
+                self._writer.add_topic(self._specs[topic])
+                declared.add(topic)
+            self._writer.write_raw(topic, raw, log_time_ns)
+            self.counts[topic] += 1
+        except Exception:                 # noqa: BLE001 - keep draining; close() reports it
+            self.failures += 1
+            logger.exception('bag_record: cannot write a message of %s', topic)
+
+    def _flush(self) -> None:
+        try:
+            self._writer.flush()
+        except Exception:                 # noqa: BLE001 - a full disk: keep recording
+            self.failures += 1
+            logger.exception('bag_record: cannot flush %s', self.path)
 
     def close(self) -> dict[str, int]:
         """Write what is queued, then the metadata; the messages written per topic."""

@@ -6,7 +6,9 @@ frame that starts step k (the first frame, then the frame where the arm rests at
 and scores the answer against the demo's keyframe k, discovered with PerAct's rule on the same
 frames as training (core.keyframes): translation error in cm, rotation error in degrees and as
 PerAct's 5-degree bins, gripper state. bag_play's status gives the bag being played and its
-restamp offset, which maps the demo's stamps onto the played ones.
+restamp offset, which maps the demo's stamps onto the played ones. Bad bags (BadBag) are left
+out here as bag_play leaves them out, and listed in the summary; a status is matched to its
+demo by the bag's path, so the two need not agree on which bags were good.
 
 Closed loop (sim): the simulated cell runs the episodes; the monitor collects /sim/episode.
 Both: the latest /diagnostics of every node (rejections, drops, per-stage latency) and the
@@ -99,9 +101,12 @@ class StepScore:
 class ReplayScorer:
     """Step requests for the bag being played, and scores of the answers."""
 
-    def __init__(self, demos: list[DemoEpisode], coder: ActionCoder) -> None:
+    def __init__(self, demos: list[DemoEpisode], coder: ActionCoder, *,
+                 bad: tuple[str, ...] = ()) -> None:
         self.demos = demos
         self.coder = coder
+        self.bad = tuple(bad)                       # 'bag <path>: <problem>' of those left out
+        self._by_bag = {d.bag: i for i, d in enumerate(demos)}
         self.scores: dict[tuple[int, int], StepScore] = {}
         self._mapping = (0, 0, 1.0)                 # bag_play's restamp: offset, start, rate
         self._episode = -1
@@ -110,8 +115,10 @@ class ReplayScorer:
         """bag_play started bag `index`: ask for its step 0."""
         if status.get('state') != 'playing':
             return []
-        index = int(status['index'])
-        if index >= len(self.demos) or index == self._episode:
+        # bag_play's index counts the bags it plays; the path says which demo that is.
+        index = self._by_bag.get(str(status['bag']), -1) if 'bag' in status \
+            else int(status['index'])
+        if not 0 <= index < len(self.demos) or index == self._episode:
             return []
         self._episode = index
         self._mapping = (int(status.get('offset_ns', 0)), int(status.get('bag_start_ns', 0)),
@@ -154,9 +161,12 @@ class ReplayScorer:
                     for k in range(len(d.steps))]
             got = [self.scores[key] for key in keys if key in self.scores]
             rows.append(_score_row(task, got, len(keys)))
-        return {'steps_expected': expected, 'steps_answered': len(self.scores),
-                'per_task': rows, 'all': _score_row('all', list(self.scores.values()),
-                                                    expected)}
+        out = {'steps_expected': expected, 'steps_answered': len(self.scores),
+               'per_task': rows, 'all': _score_row('all', list(self.scores.values()),
+                                                   expected)}
+        if self.bad:
+            out['bad_bags'] = list(self.bad)
+        return out
 
 
 def _score_row(name: str, scores: list[StepScore], expected: int) -> dict:

@@ -14,6 +14,9 @@ A bag's content hash is the sha256 of its metadata.yaml bytes plus the name, siz
 of every .mcap in it (a bare .mcap: its name, size and mtime): cheap, and any re-recording
 changes it. manifest_hash = sha256 of (format, bag hashes, settings); a build whose manifest
 has the same hash and all sample files present is reused. Extraction is in training/extract.py.
+
+Bad bags (data.bag_check.BadBag: truncated, empty, corrupt metadata.yaml) refuse the whole
+build, naming each: a dataset never silently holds fewer demos than the folder has.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ import numpy as np
 from tqdm import tqdm
 
 from gnfactor_ros.core.scene import ConfigError, require
+from gnfactor_ros.data.bag_check import find_bags, split_bad
 from gnfactor_ros.model.config import load_config
 from gnfactor_ros.teachers import TeacherConfig, build_teacher, open_feature_cache
 from gnfactor_ros.teachers.registry import teacher_backends
@@ -89,8 +93,7 @@ def list_bags(bags: list[Path] | Path) -> list[Path]:
             return [root]
         if not root.is_dir():
             raise FileNotFoundError(f'bags {root}: not a bag or a folder of bags')
-        found = sorted(p for p in root.iterdir()
-                       if (p / 'metadata.yaml').is_file() or p.suffix == '.mcap')
+        found = find_bags(root)
         if not found:
             raise FileNotFoundError(f'bags {root}: no bag folders (metadata.yaml) or .mcap')
         return found
@@ -98,6 +101,16 @@ def list_bags(bags: list[Path] | Path) -> list[Path]:
     if not paths:
         raise ValueError('bags: expected at least one bag')
     return paths
+
+
+def refuse_bad_bags(paths: list[Path]) -> None:
+    """ValueError naming every bad bag (one line), before any work: training on the others
+    would silently be training on less than asked for."""
+    _, bad = split_bad(paths)
+    if bad:
+        raise ValueError(f'dataset: {len(bad)} of {len(paths)} bags cannot be read (fix or '
+                         f'remove them; the dataset never leaves one out): '
+                         + '; '.join(str(e) for e in bad))
 
 
 def bag_fingerprint(path: Path) -> dict:
@@ -237,6 +250,7 @@ def build_dataset(bags: list[Path] | Path, cache_dir: Path, config: DatasetConfi
     if not isinstance(config, DatasetConfig):
         raise ConfigError(f'config {config!r}: expected a DatasetConfig')
     paths = list_bags(bags)
+    refuse_bad_bags(paths)
     fingerprints = [bag_fingerprint(p) for p in paths]
     names = [f['name'] for f in fingerprints]
     if len(set(names)) != len(names):
