@@ -23,5 +23,8 @@ xarm7_sim:
     orbit: false                  # the 19 orbit views at rest frames
     segmentation: false           # segmentation images at rest frames
     max_lag_s: 0.5                # physics further behind the clock skips ahead (counted)
+    # Physics further behind the clock than this renders no camera frame (counted): the arm's
+    # joint states keep their 100 Hz on a loaded machine, the cameras drop frames instead.
+    max_camera_lag_s: 0.1
     results_path: ''              # YAML of every episode and the success rates, at the end
     start_delay_s: 0.0            # wait before the first episode (other nodes start up)

@@ -105,7 +105,17 @@ def _bad_inputs(frame):
     nan_depth.encoding, nan_depth.width, nan_depth.step = '32FC1', nan.shape[1], nan.shape[1] * 4
     zero_info = copy.deepcopy(info)
     zero_info.k = np.zeros(9)
+    left = _at(colour, stamp)
+    left.header.frame_id = 'left_color_optical_frame'          # another camera's image
+    unaligned = _at(depth, stamp)
+    unaligned.header.frame_id = 'front_depth_optical_frame'    # depth not aligned to colour
+    info_elsewhere = _at(info, stamp)
+    info_elsewhere.header.frame_id = ''
     return {
+        'wrong_frame colour': (dict(colour=left), {}, "'left_color_optical_frame': expected "
+                                                      "'front_color_optical_frame'"),
+        'wrong_frame depth': (dict(depth=unaligned), {}, "'front_depth_optical_frame'"),
+        'wrong_frame camera_info': (dict(info=info_elsewhere), {}, "frame_id '': expected"),
         'bad_encoding': (dict(colour=mono), {}, "'mono8'"),
         'size_mismatch': (dict(colour=short), {}, f'{len(colour.data) - 7} data bytes'),
         'size_mismatch colour vs depth': (dict(depth=small), {}, 'depth 64x64'),
@@ -120,7 +130,9 @@ def _bad_inputs(frame):
     }
 
 
-@pytest.mark.parametrize('case', ['bad_encoding', 'size_mismatch', 'size_mismatch colour vs depth',
+@pytest.mark.parametrize('case', ['wrong_frame colour', 'wrong_frame depth',
+                                  'wrong_frame camera_info',
+                                  'bad_encoding', 'size_mismatch', 'size_mismatch colour vs depth',
                                   'size_mismatch camera_info', 'empty_depth', 'nan_depth',
                                   'zero_camera_info', 'stamps_apart', 'future_stamp',
                                   'stale_frame', 'no_calibration'])
@@ -146,6 +158,28 @@ def test_missing_camera_info_and_a_calibration_without_the_camera(frame):
     with pytest.raises(Rejected, match="not the configured camera 'wrist'") as error:
         other.on_calibration(frame[topics.CALIBRATION])
     assert error.value.cause == 'no_calibration'
+
+
+def test_a_frame_id_other_than_the_configured_cameras_is_rejected(frame, tmp_path):
+    # The configured frame_id is the one the shipped frames carry; another configured one
+    # refuses them, and a calibration of the camera in another frame is refused too.
+    assert _ingest().config.frame_id == frame[COLOUR].header.frame_id
+    other = _ingest(frame_id='wrist_color_optical_frame')
+    with pytest.raises(Rejected, match="'front_color_optical_frame': expected "
+                                       "'wrist_color_optical_frame'") as error:
+        other.on_color(frame[COLOUR], messages.stamp_ns(frame[COLOUR]))
+    assert error.value.cause == 'wrong_frame'
+    assert 'frames_in' in other.health.counts               # it arrived, then was refused
+    with pytest.raises(Rejected, match="calibrated in frame_id 'front_color_optical_frame'"
+                                       ": expected 'wrist") as error:
+        other.on_calibration(frame[topics.CALIBRATION])
+    assert error.value.cause == 'wrong_frame' and other.calibration is None
+    path = tmp_path / 'cell.yaml'
+    path.write_text(frame[topics.CALIBRATION].data)
+    with pytest.raises(ValueError, match="expected 'wrist_color_optical_frame'"):
+        _ingest(frame_id='wrist_color_optical_frame', calibration_file=str(path))
+    with pytest.raises(ValueError, match="frame_id=''"):
+        _ingest(frame_id='')
 
 
 def test_replay_profile_accepts_old_stamps(frame):

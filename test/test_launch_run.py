@@ -111,10 +111,27 @@ def test_a_node_that_dies_is_reported_and_stops_the_run(tmp_path):
     assert 'missing.pt' in output
 
 
+def _wait_for_lines(readline, lines, wanted, timeout_s=60):
+    """Read on until every text of `wanted` is in some line (or the time is up)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and not all(any(w in x for x in lines) for w in wanted):
+        line = readline()
+        if not line:
+            break
+        lines.append(line)
+    return [w for w in wanted if not any(w in x for x in lines)]
+
+
 def test_ctrl_c_stops_every_node_cleanly(tmp_path):
     launch = _launch(tmp_path, 'real')
     lines = []
     pids = _wait_until_ready(launch.stdout.readline, lines)
+    # No camera driver, no arm driver: the nodes say what they wait for instead of sitting
+    # silent (first after 5 s, then throttled).
+    missing = _wait_for_lines(launch.stdout.readline, lines, [
+        "waiting for camera 'front' colour on /front/color/image_raw",
+        'waiting for joint states on /xarm/joint_states', 'an instruction on /instruction'])
+    assert not missing, (missing, ''.join(lines)[-4000:])
     os.killpg(launch.pid, signal.SIGINT)                 # Ctrl-C in the terminal
     try:
         output = ''.join(lines) + launch.communicate(timeout=60)[0]
@@ -210,5 +227,7 @@ def test_sim_profile_closes_the_loop_and_scores_an_episode(tmp_path):
     assert 'xarm7_sim finished (exit code 0)' in output
     summary = yaml.safe_load((tmp_path / 'run' / 'summary.yaml').read_text())
     assert summary['episodes'] == 1 and 'push_button' in summary['per_task_success']
+    assert output.count('all episodes done') == 1, output[-4000:]
+    assert output.count('episode 0 push_button v0 seed 0: success') == 1, output[-4000:]
     assert summary['keyframes'] >= 2
     assert sum(summary['motion'].get(s, 0) for s in ('done', 'refused', 'stopped')) == 2

@@ -10,7 +10,7 @@ from gnfactor_ros.data import messages, topics
 from gnfactor_ros.data import trajectory_messages as tm
 from gnfactor_ros.data.bag_reader import read_messages
 from gnfactor_ros.sim.cell import SimCell
-from gnfactor_ros.sim.live import LiveCell
+from gnfactor_ros.sim.live import LiveCell, MAX_ADVANCE_S
 from gnfactor_ros.sim.recorder import EPOCH_NS, EpisodeRecorder
 from gnfactor_ros.sim.tasks.base import keyframe, top_down
 from gnfactor_ros.suite.episodes import EpisodeSpec, SceneEpisodes
@@ -178,3 +178,112 @@ def test_scene_episodes_request_steps_score_and_move_on(cell):
     results = runner.results()
     assert results['success_rate'] == {'push_button': 0.0, 'turn_tap': 0.0}
     assert [e['seed'] for e in results['episodes']] == [1, 2]
+
+
+class StarvedNode:
+    """xarm7_sim's timer loop around a LiveCell on a modelled clock, for a CPU-starved process.
+
+    The node's timer calls advance() every 10 ms, at once when it is late; the messages of a
+    call leave the node when the call returns. CPU costs are charged to the clock: on an idle
+    core here 2 s of the cell took 0.09 s of CPU for physics and states (0.09 ms a 2 ms physics
+    step) and 0.21 s for 20 frames of the 3 cameras (3.5 ms a camera); the model charges about
+    7 and 14 times that, a process left a sliver of a loaded 2-core machine (`launch sim` with
+    trainings beside it, where the executor made 7 stale-joint-state stops).
+    """
+
+    def __init__(self, cell, monkeypatch, start_ns, *, physics_step_ms=0.6, render_ms=50.0):
+        self.clock = start_ns
+        physics, render, images = cell.physics, cell.render, {}
+
+        def step_arm(*args, **kwargs):
+            self.clock += int(physics_step_ms * MS)
+            return type(physics).step_arm(physics, *args, **kwargs)
+
+        def slow_render(name, **kwargs):
+            self.clock += int(render_ms * MS)
+            if name not in images:                       # the test itself stays cheap
+                images[name] = render(name, **kwargs)
+            return images[name]
+        monkeypatch.setattr(physics, 'step_arm', step_arm)
+        monkeypatch.setattr(cell, 'render', slow_render)
+
+    def run(self, live, seconds, *, stall_at_s=None, stall_s=0.0, period_ns=10 * MS):
+        """(sent at, topic, msg) of every message over `seconds` from now; a stall (SIGSTOP)
+        of `stall_s` at `stall_at_s`."""
+        start, sent, due = self.clock, [], self.clock
+        stall_at = None if stall_at_s is None else start + int(stall_at_s * 1e9)
+        while self.clock < start + int(seconds * 1e9):
+            self.clock = max(self.clock, due)
+            if stall_at is not None and self.clock >= stall_at:
+                self.clock += int(stall_s * 1e9)
+                stall_at = None
+            fired = self.clock
+            sent += [(self.clock, topic, msg) for topic, msg in live.advance(self.clock)]
+            due = fired + period_ns
+        return sent
+
+
+def _executor_verdict(executor, sent, start_ns, end_ns):
+    """The executor on its own (idle) core: 50 Hz ticks, each state received when it was sent;
+    the status that ends the step, or None."""
+    index = 0
+    for now in range(start_ns, end_ns, 20 * MS):
+        while index < len(sent) and sent[index][0] <= now:
+            at, topic, msg = sent[index]
+            if topic == topics.JOINT_STATES:
+                executor.on_joint_state(msg, at * 1e-9)
+            elif topic == topics.GRIPPER_STATES:
+                executor.on_gripper_state(msg, at * 1e-9)
+            index += 1
+        out = executor.tick(now * 1e-9)
+        if out.status is not None:
+            return out.status
+    return None
+
+
+def _starved_move(cell, monkeypatch, *, stall_s=0.0, **live_options):
+    from gnfactor_ros.suite.executor import ExecutorConfig, MotionExecutor
+    from gnfactor_ros.suite.params import load_node_config
+    from gnfactor_ros.suite.protocol import KeyframeCommand
+    t0 = 3 * 10**18
+    live = LiveCell(cell, **{'max_advance_s': MAX_ADVANCE_S, **live_options})   # the node's
+    first = live.reset('push_button', 0, 0, 'train', t0)
+    node = StarvedNode(cell, monkeypatch, t0)
+    executor = MotionExecutor(load_node_config(ExecutorConfig, 'linear_motion_executor', {}),
+                              cell.planner)
+    executor.on_joint_state(latest(first, topics.JOINT_STATES), t0 * 1e-9)
+    executor.on_gripper_state(latest(first, topics.GRIPPER_STATES), t0 * 1e-9)
+    out = executor.on_keyframe(KeyframeCommand(
+        0, 0, TARGET.position, TARGET.quaternion_xyzw, True, False, t0).to_msg(), t0 * 1e-9)
+    assert out.trajectory is not None, out.status
+    live.on_trajectory(tm.trajectory_msg(out.trajectory, round(out.start * 1e9)), node.clock)
+    start = node.clock
+    sent = node.run(live, out.trajectory.duration + 1.5, stall_at_s=0.5, stall_s=stall_s)
+    states = [at for at, topic, _ in sent if topic == topics.JOINT_STATES]
+    gaps = np.diff([start] + states) * 1e-9
+    status = _executor_verdict(executor, sent, start, node.clock)
+    return live, status, float(gaps.max()), executor.config.stale_after_s
+
+
+def test_a_cpu_starved_cell_keeps_its_joint_states_coming_and_drops_camera_frames(
+        cell, monkeypatch):
+    live, status, worst_gap, stale_after_s = _starved_move(cell, monkeypatch)
+    assert worst_gap < stale_after_s, worst_gap
+    assert (status.state, status.reason) == ('done', ''), status
+    assert live.frames > 3 and live.frames_skipped > 0          # the cameras gave way
+    assert live.take_notices() == []                              # no stall of its own
+
+
+def test_before_the_fix_the_starved_cell_made_the_executor_stop_on_stale_states(
+        cell, monkeypatch):
+    # Cameras rendered at any lag, every tick catching up all of it: the spiral of launch sim.
+    live, status, worst_gap, stale_after_s = _starved_move(
+        cell, monkeypatch, max_camera_lag_s=float('inf'), max_advance_s=None)
+    assert worst_gap > stale_after_s
+    assert (status.state, status.reason) == ('stopped', 'joint_states_stale'), status
+
+
+def test_a_real_stall_of_the_starved_cell_still_stops_the_executor(cell, monkeypatch):
+    live, status, worst_gap, stale_after_s = _starved_move(cell, monkeypatch, stall_s=0.4)
+    assert worst_gap > 0.4
+    assert (status.state, status.reason) == ('stopped', 'joint_states_stale'), status

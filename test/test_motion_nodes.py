@@ -290,6 +290,7 @@ def test_stale_joint_states_stop_the_motion(rig):
     finally:
         os.kill(rig.sim.pid, signal.SIGCONT)
     assert (status.state, status.reason) == ('stopped', 'joint_states_stale')
+    assert 'the last was sent' in status.message, status      # the publisher paused
     assert len(trajectories) == sent + 2 and tm.is_stop(trajectories[-1])
     assert rig.still_for(0.3)                      # the sim got the stop once it woke up
     position, _ = messages.pose_arrays(rig.probe.messages(topics.TCP_POSE)[-1])

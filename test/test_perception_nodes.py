@@ -216,3 +216,62 @@ def test_the_policy_node_refuses_garbage_grids_and_keeps_working(tmp_path):
         probe.close()
         code = policy.stop()
     assert code == 0, policy.output()[-3000:]
+
+
+def test_images_of_another_frame_are_rejected_counted_and_logged_throttled(tmp_path):
+    """camera_ingest alone: a stream of the wrong camera's frames (or unaligned depth) is
+    refused 'wrong_frame' on /diagnostics, logged with both frame ids at most once per
+    throttle window, while the configured camera's frames still become clouds."""
+    domain = private_domain_id()
+    use_domain(domain, tmp_path)
+    bag = _first_messages()
+    ingest = start_node('camera_ingest', domain, tmp_path)
+    probe = Probe()
+    try:
+        clouds = probe.subscribe(protocol.POINTS, 'sensor_msgs/msg/PointCloud2', qos.SENSOR)
+        probe.subscribe(protocol.DIAGNOSTICS, DIAGNOSTIC_ARRAY, qos.STATE)
+        publish = {topic: probe.publisher(topic, msgtype, profile) for topic, msgtype, profile in (
+            (COLOUR, messages.IMAGE, qos.SENSOR), (DEPTH, messages.IMAGE, qos.SENSOR),
+            (INFO, messages.CAMERA_INFO, qos.SENSOR),
+            (topics.CALIBRATION, messages.STRING, qos.LATCHED))}
+        publish[topics.CALIBRATION](bag[topics.CALIBRATION])
+
+        def frame(colour_frame=None, depth_frame=None):
+            stamp = probe.now_ns()
+            colour, depth = _stamped(bag[COLOUR], stamp), _stamped(bag[DEPTH], stamp)
+            colour.header.frame_id = colour_frame or colour.header.frame_id
+            depth.header.frame_id = depth_frame or depth.header.frame_id
+            publish[INFO](_stamped(bag[INFO], stamp))
+            publish[DEPTH](depth)
+            publish[COLOUR](colour)
+            time.sleep(0.05)
+
+        def good_cloud():
+            frame()
+            return clouds
+
+        wait_for(good_cloud, 30, 'a cloud of the configured camera', (ingest,))
+        before = len(clouds)
+        sent = 0
+
+        def rejected_enough():
+            nonlocal sent
+            frame(colour_frame='left_color_optical_frame')
+            frame(depth_frame='front_depth_optical_frame')
+            sent += 2
+            return sent >= 20 and _rejected(probe, 'camera_ingest', 'wrong_frame') >= 20
+        wait_for(rejected_enough, 40, '20 wrong_frame rejections on /diagnostics', (ingest,))
+        wrong_only = len(clouds)
+        wait_for(good_cloud, 20, 'clouds again after the wrong frames', (ingest,))
+    finally:
+        probe.close()
+        code = ingest.stop()
+    output = ingest.output()
+    assert code == 0, output[-3000:]
+    # A wrong colour frame makes no cloud (a wrong depth leaves its colour without a partner).
+    assert wrong_only - before <= 2, (before, wrong_only)
+    logged = [line for line in output.splitlines() if 'rejected [wrong_frame]' in line]
+    assert logged and len(logged) < sent / 2, output[-3000:]           # throttled
+    assert any("frame_id 'left_color_optical_frame': expected 'front_color_optical_frame'"
+               in line for line in logged), logged
+    assert any('more of' in line for line in logged[1:]) or len(logged) == 1, logged

@@ -189,7 +189,7 @@ def test_step_request_and_motion_status_round_trip_and_validate():
 def test_node_command_and_environment(tmp_path):
     command = node_command('policy', params={'trigger': 'every_frame', 'top_k': 5,
                                              'flag': True, 'names': ['a', 'b']})
-    assert command[1:4] == ['-m', 'gnfactor_ros.nodes.policy', '--ros-args']
+    assert command[1:5] == ['-P', '-m', 'gnfactor_ros.nodes.policy', '--ros-args']
     assert 'flag:=true' in command and 'names:=["a","b"]' in command and 'top_k:=5' in command
     assert 'trigger:="every_frame"' in command
     with pytest.raises(ValueError, match="node 'planner'"):

@@ -4,7 +4,7 @@ a clean stop of all on Ctrl-C, SIGTERM, SIGHUP (the terminal closed) or when the
 SIGTERM from the kernel instead (launch.process, PR_SET_PDEATHSIG).
 
 What `ros2 launch` would do, here without launch/launch_ros (not available as wheels): each
-node runs `python -m gnfactor_ros.nodes.<node> --ros-args --params-file config/<node>.yaml -p
+node runs `python -P -m gnfactor_ros.nodes.<node> --ros-args --params-file config/<node>.yaml -p
 ...` (what `ros2 run` starts after colcon build), on one ROS_DOMAIN_ID.
 """
 

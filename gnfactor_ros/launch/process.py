@@ -83,10 +83,17 @@ def _param_text(value: Any) -> str:
 def node_command(node: str, *, params: dict[str, Any] | None = None,
                  params_file: Path | None = None, name: str | None = None,
                  remaps: dict[str, str] | None = None) -> list[str]:
-    """`python -m gnfactor_ros.nodes.<node> --ros-args ...` (what `ros2 run` would start)."""
+    """`python -P -m gnfactor_ros.nodes.<node> --ros-args ...` (what `ros2 run` would start).
+
+    -P (safe path): `python -m` puts the current directory first on sys.path, so a
+    `gnfactor_ros/` folder there (a checkout, a copy, a stray one) would run instead of the
+    installed package. -P leaves the current directory off and keeps PYTHONPATH (a colcon
+    install's prefix), unlike -I. The wheels' bootstrap re-execs with sys.orig_argv, -P
+    included.
+    """
     if node not in NODES:
         raise ValueError(f'node {node!r}: expected one of {NODES}')
-    command = [sys.executable, '-m', f'gnfactor_ros.nodes.{node}', '--ros-args']
+    command = [sys.executable, '-P', '-m', f'gnfactor_ros.nodes.{node}', '--ros-args']
     if name:
         command += ['-r', f'__node:={name}']
     if params_file is not None:

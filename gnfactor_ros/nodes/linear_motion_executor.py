@@ -6,7 +6,9 @@ Subscribes /gnfactor/keyframe, /xarm/joint_states, /xarm/gripper_states, the eme
 (and /instruction with request_steps); publishes the trajectory controller's JointTrajectory
 (stamped with its start, trajectory_lead_s ahead; empty = stop, stamped now),
 /xarm/gripper_command (Float64 drive target), the latched
-/gnfactor/motion_status (and /gnfactor/step_request with request_steps).
+/gnfactor/motion_status (and /gnfactor/step_request with request_steps). Joint states,
+gripper states (and the instruction) that do not come (no arm driver) are named in a throttled
+log line.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from gnfactor_ros.suite.episodes import CellEpisodes
 from gnfactor_ros.suite.executor import ExecutorConfig, MotionExecutor, Outputs
 from gnfactor_ros.suite.protocol import (GRIPPER_COMMAND, KEYFRAME, KeyframeCommand,
                                          MOTION_STATUS, STEP_REQUEST, StepRequest, TRAJECTORY)
+from gnfactor_ros.suite.waiting import Expected, InputWatch
 
 
 EARLY_WAIT_S = 2.0        # how long a keyframe that came before any joint state is held
@@ -44,10 +47,18 @@ class LinearMotionExecutorNode(SuiteNode):
         self._gripper = self.raw_publisher(GRIPPER_COMMAND, tm.FLOAT64, qos.STATE)
         self._status = self.raw_publisher(MOTION_STATUS, messages.STRING, qos.STATUS)
         self.raw_subscription(KEYFRAME, messages.JOINT_STATE, qos.STATE, self._on_keyframe)
+        # What a cell without its arm driver (or with another topic name) waits for, said.
+        expected = {'joints': Expected(f'joint states on {topics.JOINT_STATES} from the arm '
+                                       'driver'),
+                    'gripper': Expected(f'gripper states on {topics.GRIPPER_STATES}')}
+        if c.request_steps:
+            expected['instruction'] = Expected(f'an instruction on {topics.INSTRUCTION} to '
+                                               'start an episode', latched=True)
+        self.waiting = InputWatch(expected, self._now())
         self.raw_subscription(topics.JOINT_STATES, messages.JOINT_STATE, qos.STATE,
-                              self._on_joint_state)
+                              self._on_joint_state, sent_ns=True)
         self.raw_subscription(topics.GRIPPER_STATES, messages.JOINT_STATE, qos.STATE,
-                              lambda m: self.logic.on_gripper_state(m, self._now()))
+                              self._on_gripper_state)
         # Any publisher QoS, the latched one from before start-up too (ros.qos).
         self.emergency_stop_subscription(self._on_estop)
         self.episodes = None
@@ -55,8 +66,7 @@ class LinearMotionExecutorNode(SuiteNode):
             self.episodes = CellEpisodes(max_steps=c.max_steps, step_timeout_s=c.step_timeout_s)
             self._request = self.raw_publisher(STEP_REQUEST, messages.STRING, qos.LATCHED)
             self.raw_subscription(topics.INSTRUCTION, messages.STRING, qos.LATCHED,
-                                  lambda _: self._ask(self.episodes.on_instruction(
-                                      self.now_ns())))
+                                  self._on_instruction)
         self.create_timer(1.0 / c.monitor_hz, lambda: self.guarded(self._tick, where='monitor'))
         self.get_logger().info(f'planning with {c.motion_config}, keyframes inside '
                                f'{list(c.workspace_min)}..{list(c.workspace_max)}'
@@ -85,12 +95,22 @@ class LinearMotionExecutorNode(SuiteNode):
             self.get_logger().info(f'episode {k.episode} step {k.step}: {out.status.message}')
         self._apply(out)
 
-    def _on_joint_state(self, msg: object) -> None:
-        self.logic.on_joint_state(msg, self._now())
+    def _on_joint_state(self, msg: object, sent_ns: int = 0) -> None:
+        now = self._now()
+        self.waiting.seen('joints', now)
+        self.logic.on_joint_state(msg, now, sent_ns * 1e-9 if sent_ns > 0 else None)
         if self._early is not None:
             self._on_keyframe(self._early[0])
         if self.episodes is not None and not self.episodes.ready:
             self._ask(self.episodes.on_joint_states(self.now_ns()))
+
+    def _on_gripper_state(self, msg: object) -> None:
+        self.waiting.seen('gripper', self._now())
+        self.logic.on_gripper_state(msg, self._now())
+
+    def _on_instruction(self, msg: object) -> None:
+        self.waiting.seen('instruction', self._now())
+        self._ask(self.episodes.on_instruction(self.now_ns()))
 
     def _on_estop(self, msg: object) -> None:
         self._apply(self.logic.on_emergency_stop(bool(msg.data), self._now()))
@@ -100,6 +120,7 @@ class LinearMotionExecutorNode(SuiteNode):
             self._on_keyframe(self._early[0])          # still no joint states: rejected
         self._apply(self.logic.tick(self._now()))
         self.health.fault = self.logic.fault(self._now())
+        self.say_waiting(self.waiting, self._now())
         if self.episodes is not None:
             self._ask(self.episodes.tick(self.now_ns()))
 

@@ -26,7 +26,7 @@ from gnfactor_ros.ros import qos
 from gnfactor_ros.ros.node import run_node, StartupError, SuiteNode
 from gnfactor_ros.sim import recorder
 from gnfactor_ros.sim.config import load_sim_config
-from gnfactor_ros.sim.live import LiveCell, StandInArm, XArm7SimConfig
+from gnfactor_ros.sim.live import LiveCell, MAX_ADVANCE_S, StandInArm, XArm7SimConfig
 from gnfactor_ros.suite.episodes import episode_plan, SceneEpisodes
 from gnfactor_ros.suite.protocol import (GRIPPER_COMMAND, MOTION_STATUS, MotionStatus,
                                          STEP_REQUEST, TRAJECTORY)
@@ -68,6 +68,7 @@ class XArm7SimNode(SuiteNode):
             self.raw_subscription(MOTION_STATUS, messages.STRING, qos.STATUS, self._on_status)
         self._started_ns = self.now_ns()
         self._running = False
+        self._finished = False             # all episodes done: said and written once
         self.create_timer(period, lambda: self.guarded(self._tick, where='timer'))
         self.get_logger().info(
             f'scene {c.scene!r}: {len(self.runner.specs)} episodes of {list(c.tasks)}'
@@ -88,7 +89,8 @@ class XArm7SimNode(SuiteNode):
             raise StartupError(str(error)) from None
         cell = SimCell(config=sim, motion_config=motion, render='none')
         live = LiveCell(cell, cameras=c.cameras, orbit=c.orbit, segmentation=c.segmentation,
-                        max_lag_s=c.max_lag_s, trajectory_stale_s=c.trajectory_stale_s,
+                        max_lag_s=c.max_lag_s, max_camera_lag_s=c.max_camera_lag_s,
+                        max_advance_s=MAX_ADVANCE_S, trajectory_stale_s=c.trajectory_stale_s,
                         max_start_ahead_s=c.max_start_ahead_s)
         return SceneEpisodes(live, plan, max_steps=c.max_steps, step_timeout_s=c.step_timeout_s)
 
@@ -121,6 +123,8 @@ class XArm7SimNode(SuiteNode):
             self.get_logger().warning(notice)
 
     def _after(self, index: int) -> None:
+        if self._finished:
+            return          # ticks and statuses until the exit: the last episode is told once
         if self.runner.index != index or self.runner.done:
             record = self.runner.records[-1]
             self.get_logger().info(f'episode {index} {record["task"]} v{record["variation"]} '
@@ -132,7 +136,9 @@ class XArm7SimNode(SuiteNode):
         skipped = round(self.arm.skipped_s, 3)
         if skipped:
             self.health.counts['realtime_skipped_ms'] = int(skipped * 1e3)
-        if self.runner.done and self.exit_code is None:
+        if self.arm.frames_skipped:
+            self.health.counts['camera_frames_skipped'] = self.arm.frames_skipped
+        if self.runner.done:
             self._finish()
 
     def _log_episode(self) -> None:
@@ -141,6 +147,7 @@ class XArm7SimNode(SuiteNode):
                                f'seed {spec.seed}: {self.arm.cell.instruction!r}')
 
     def _finish(self) -> None:
+        self._finished = True       # the exit comes 1.5 s later: ticks and statuses go on
         results = self.runner.results()
         if self.config.results_path:
             path = Path(self.config.results_path)

@@ -36,6 +36,7 @@ from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, Health
 from gnfactor_ros.suite.params import build_config, description, field_types, node_defaults
 from gnfactor_ros.suite.protocol import DIAGNOSTICS, EMERGENCY_STOP
 from gnfactor_ros.suite.rejection import Rejected
+from gnfactor_ros.suite.waiting import InputWatch
 
 C = TypeVar('C')
 LOG_EVERY_S = 2.0
@@ -192,6 +193,16 @@ class SuiteNode(Node):
         more = self._suppressed.pop(cause, 0)
         suffix = f' (+{more} more of {cause!r} since the last log)' if more else ''
         self.get_logger().warning(f'rejected [{cause}] {text}{suffix}')
+
+    def say_waiting(self, watch: InputWatch, now_s: float) -> None:
+        """Log what the node waits for (suite.waiting, throttled there), then that it is over."""
+        line = watch.report(now_s)
+        if line is None:
+            return
+        if watch.waiting:
+            self.get_logger().warning(line)
+        else:
+            self.get_logger().info(line)
 
     def publish_diagnostics(self) -> None:
         self._diagnostics(self.health.diagnostic_array(self.now_ns()))

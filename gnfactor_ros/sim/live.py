@@ -11,6 +11,14 @@ a bag carry identical messages):
   through an XArm7StandIn on sim time (motion.plan.sample_plan at every physics step, exactly
   what physics.follow writes), the fingers servo to the commanded drive. A lag beyond
   max_lag_s (a stalled process) is skipped, not replayed: the clock jumps, stamps stay monotonic.
+  The arm comes before the cameras: rendering is about 70 % of the cell's CPU, so while physics
+  is more than max_camera_lag_s behind the clock a camera frame is not rendered (counted in
+  `frames_skipped`), and the node's advance() steps at most max_advance_s (MAX_ADVANCE_S) of
+  physics, publishes what it made and is called again at once. Without both, a CPU-starved
+  node fell further behind on every tick (each tick catching up, and rendering, all of the
+  previous tick's time): on a loaded 2-core machine its ticks grew to 0.34 s, no joint state
+  left it for 0.32 s, and the executor stopped on stale joint states while the stand-in
+  dropped its trajectory for the same stall.
 Both check a trajectory as the arm's controller would (joint names, sizes, NaN, the position,
 velocity and acceleration limits of the motion as executed, the first point at the current
 joints, not busy: the stand-in's checks) and reject it with a cause; an empty trajectory stops
@@ -49,6 +57,8 @@ SCENES = ('', 'cell')
 # and a second of queueing ahead (the executor stamps its trajectories 0.05 s ahead).
 TRAJECTORY_STALE_S = 0.25
 MAX_START_AHEAD_S = 1.0
+MAX_ADVANCE_S = 0.05           # the node's LiveCell: one advance steps at most 5 state ticks
+MAX_CAMERA_LAG_S = 0.1         # one camera period at 10 Hz
 
 
 @dataclass(frozen=True)
@@ -71,6 +81,9 @@ class XArm7SimConfig:
     orbit: bool = param('cell: publish the orbit views at rest frames')
     segmentation: bool = param('cell: publish segmentation images at rest frames')
     max_lag_s: float = param('cell: physics further behind the clock than this skips ahead')
+    max_camera_lag_s: float = param('cell: camera frames are not rendered while physics is '
+                                    'further behind the clock than this (the arm\'s states '
+                                    'come first; counted camera_frames_skipped)')
     trajectory_stale_s: float = param('a trajectory whose start (header stamp; 0: when it was '
                                       'sent) is older than this on receipt is refused, and a '
                                       'stall of this node longer than this halts the running '
@@ -83,8 +96,8 @@ class XArm7SimConfig:
     def __post_init__(self) -> None:
         if self.scene not in SCENES:
             raise ValueError(f'scene={self.scene!r}: expected one of {list(SCENES)}')
-        for name in ('state_hz', 'step_timeout_s', 'max_lag_s', 'trajectory_stale_s',
-                     'max_start_ahead_s'):
+        for name in ('state_hz', 'step_timeout_s', 'max_lag_s', 'max_camera_lag_s',
+                     'trajectory_stale_s', 'max_start_ahead_s'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f'{name}={value}: expected a finite number > 0')
@@ -231,6 +244,8 @@ class LiveCell(_ArmFrontEnd):
 
     def __init__(self, cell: object, *, cameras: bool = True, orbit: bool = False,
                  segmentation: bool = False, max_lag_s: float = 0.5,
+                 max_camera_lag_s: float = MAX_CAMERA_LAG_S,
+                 max_advance_s: float | None = None,
                  trajectory_stale_s: float = TRAJECTORY_STALE_S,
                  max_start_ahead_s: float = MAX_START_AHEAD_S) -> None:
         super().__init__(trajectory_stale_s=trajectory_stale_s,
@@ -238,11 +253,15 @@ class LiveCell(_ArmFrontEnd):
         self.cell = cell
         self.cameras, self.orbit, self.segmentation = cameras, orbit, segmentation
         self.max_lag_s = max_lag_s
+        self.max_camera_lag_s = max_camera_lag_s
+        self.max_advance_s = max_advance_s
         self.epoch_ns = 0
         self.frames = 0
+        self.frames_skipped = 0                # camera frames not rendered: physics was behind
         self.last_frame_ns: int | None = None
         self.skipped_s = 0.0
         self._outbox: Messages = []
+        self._clock_ns = 0                     # the `now` of the advance() running
 
     @property
     def physics(self) -> CellPhysics:
@@ -256,7 +275,7 @@ class LiveCell(_ArmFrontEnd):
     def reset(self, task: str, variation: int, seed: int, variant: str,
               now_ns: int) -> Messages:
         """Start an episode whose sim time 0 is now_ns: its latched topics and first frame."""
-        self.epoch_ns = int(now_ns)
+        self.epoch_ns = self._clock_ns = int(now_ns)
         self.frames, self.last_frame_ns, self._outbox = 0, None, []
         self.cell.listeners = [self]
         self.cell.reset(task, variation, seed, variant)
@@ -280,10 +299,17 @@ class LiveCell(_ArmFrontEnd):
         self._outbox += self.advance(now_ns)
         return self.physics.time
 
+    @property
+    def lag_s(self) -> float:
+        """How far physics is behind the clock of the advance() running (s)."""
+        return (self._clock_ns - self.epoch_ns) * 1e-9 - self.physics.time
+
     def advance(self, now_ns: int) -> Messages:
-        """Step physics up to now_ns; the messages of the state ticks and frames passed."""
+        """Step physics up to now_ns (at most max_advance_s of it, when set); the messages of
+        the state ticks and frames passed."""
         self._wake(now_ns)
         physics = self.physics
+        self._clock_ns = max(self._clock_ns, int(now_ns))
         dt_ns = int(round(physics.model.opt.timestep * 1e9))
         target = (int(now_ns) - self.epoch_ns) // dt_ns
         lag_s = (target - physics.steps) * dt_ns * 1e-9
@@ -292,6 +318,8 @@ class LiveCell(_ArmFrontEnd):
             self.skipped_s += lag_s
             target = physics.steps
         dt = physics.model.opt.timestep
+        if self.max_advance_s is not None:
+            target = min(target, physics.steps + max(1, int(round(self.max_advance_s / dt))))
         while physics.steps < target:
             state = self.arm.state((physics.steps + 1) * dt)
             physics.step_arm(np.array(state.positions), np.array(state.velocities))
@@ -317,6 +345,9 @@ class LiveCell(_ArmFrontEnd):
 
     def on_camera(self, physics: CellPhysics) -> None:
         if self.cameras:
+            if self.lag_s > self.max_camera_lag_s and self.last_frame_ns is not None:
+                self.frames_skipped += 1       # the arm first; the next frame in time is drawn
+                return
             stamp = self.stamp_ns
             self._outbox += recorder.frame_messages(self.cell, stamp)
             self.frames += 1

@@ -9,9 +9,15 @@ depth partner can no longer arrive (the depth stream has moved past it) is rejec
 'stamps_apart'.
 
 Every message is validated as it arrives and refused with a Rejected cause (counted by the
-node on /diagnostics): bad_encoding, size_mismatch, empty_depth, nan_depth, zero_camera_info,
-bad_camera_info, future_stamp, stale_frame; a pair is refused for missing_camera_info,
-size_mismatch (colour vs depth vs camera_info) and no_calibration.
+node on /diagnostics): wrong_frame, bad_encoding, size_mismatch, empty_depth, nan_depth,
+zero_camera_info, bad_camera_info, future_stamp, stale_frame; a pair is refused for
+missing_camera_info, size_mismatch (colour vs depth vs camera_info) and no_calibration.
+
+Frames: colour, aligned depth and camera_info must all carry the configured camera's
+`frame_id` (aligned depth is in the colour optical frame): an image of another camera, or of
+the unaligned depth stream, would be deprojected with the wrong intrinsics and extrinsics.
+Such a message is refused 'wrong_frame' naming the bad and the expected frame_id, and so is a
+calibration whose entry for the camera is for another frame.
 
 Frames lost before they reach the node (a best-effort DDS link under load, a driver hiccup)
 cannot be seen as messages, so they are inferred from the colour stamps: a gap of more than
@@ -48,6 +54,8 @@ _BYTES = {'rgb8': 3, 'bgr8': 3, '16UC1': 2, 'mono16': 2, '32FC1': 4}
 @dataclass(frozen=True)
 class CameraIngestConfig:
     camera: str = param('camera name: topics /<camera>/color/... and the calibration entry')
+    frame_id: str = param("the camera's optical frame: colour, aligned depth, camera_info and "
+                          "the calibration entry must carry it (others: wrong_frame)")
     sync_tolerance_s: float = param('colour and depth stamps closer than this form a frame')
     max_future_s: float = param('reject frames stamped more than this ahead of now')
     max_age_s: float = param('reject frames older than this (0 = never: replayed bags)')
@@ -59,6 +67,9 @@ class CameraIngestConfig:
     def __post_init__(self) -> None:
         if not self.camera or '/' in self.camera:
             raise ValueError(f'camera={self.camera!r}: expected a camera name such as "front"')
+        if not self.frame_id or self.frame_id != self.frame_id.strip():
+            raise ValueError(f'frame_id={self.frame_id!r}: expected the camera\'s optical '
+                             'frame, such as "front_color_optical_frame"')
         for name in ('sync_tolerance_s', 'max_future_s', 'max_age_s'):
             if not getattr(self, name) >= 0:
                 raise ValueError(f'{name}={getattr(self, name)}: expected >= 0')
@@ -125,19 +136,35 @@ def info_intrinsics(msg: object) -> CameraIntrinsics:
             from None
 
 
-def load_calibration(path: str | Path, camera: str) -> CameraCalibration:
-    """The camera's entry of a calibration YAML file (FileNotFoundError / ValueError)."""
+def check_frame(msg: object, what: str, expected: str) -> None:
+    """Rejected 'wrong_frame' unless the message's header.frame_id is `expected`."""
+    frame_id = msg.header.frame_id
+    if frame_id != expected:
+        raise Rejected('wrong_frame', f'{what} frame_id {frame_id!r}: expected {expected!r} '
+                       '(the configured camera\'s frame_id)')
+
+
+def load_calibration(path: str | Path, camera: str,
+                     frame_id: str | None = None) -> CameraCalibration:
+    """The camera's entry of a calibration YAML file (FileNotFoundError / ValueError); with
+    `frame_id`, an entry for another frame is refused (Rejected 'wrong_frame')."""
     file = Path(path)
     if not file.is_file():
         raise FileNotFoundError(f'calibration_file {str(file)!r} does not exist')
-    return _camera_entry(Calibration.from_yaml(file.read_text()), camera, str(file))
+    return _camera_entry(Calibration.from_yaml(file.read_text()), camera, str(file), frame_id)
 
 
-def _camera_entry(calibration: Calibration, camera: str, where: str) -> CameraCalibration:
+def _camera_entry(calibration: Calibration, camera: str, where: str,
+                  frame_id: str | None = None) -> CameraCalibration:
     if camera not in calibration.cameras:
         raise Rejected('no_calibration', f'{where} has cameras {sorted(calibration.cameras)}, '
                        f'not the configured camera {camera!r}')
-    return calibration.cameras[camera]
+    entry = calibration.cameras[camera]
+    if frame_id is not None and entry.frame_id != frame_id:
+        raise Rejected('wrong_frame', f'{where}: camera {camera!r} is calibrated in frame_id '
+                       f'{entry.frame_id!r}: expected {frame_id!r} (the configured camera\'s '
+                       'frame_id)')
+    return entry
 
 
 class CameraIngest:
@@ -149,7 +176,8 @@ class CameraIngest:
         self.calibration: CameraCalibration | None = None
         self.calibration_source = ''
         if config.calibration_file:
-            self.calibration = load_calibration(config.calibration_file, config.camera)
+            self.calibration = load_calibration(config.calibration_file, config.camera,
+                                                config.frame_id)
             self.calibration_source = config.calibration_file
         self._colour: list[_Frame] = []
         self._depth: list[_Frame] = []
@@ -167,11 +195,13 @@ class CameraIngest:
             calibration = Calibration.from_yaml(msg.data)
         except ValueError as error:
             raise Rejected('bad_calibration', f'/calibration: {error}') from None
-        self.calibration = _camera_entry(calibration, self.config.camera, '/calibration')
+        self.calibration = _camera_entry(calibration, self.config.camera, '/calibration',
+                                         self.config.frame_id)
         self.calibration_source = '/calibration'
 
     def on_color(self, msg: object, now_ns: int) -> None:
         self.health.count('frames_in')
+        check_frame(msg, 'colour image', self.config.frame_id)
         self._count_missed(messages.stamp_ns(msg))
         self._check_stamp(msg, now_ns, 'colour image')
         self._store(self._colour, _Frame(messages.stamp_ns(msg), colour_pixels(msg),
@@ -190,11 +220,13 @@ class CameraIngest:
         self._period_ns = gap if period is None else min(gap, 0.9 * period + 0.1 * gap)
 
     def on_depth(self, msg: object, now_ns: int) -> None:
+        check_frame(msg, 'depth image', self.config.frame_id)
         self._check_stamp(msg, now_ns, 'depth image')
         self._store(self._depth, _Frame(messages.stamp_ns(msg), depth_metres(msg),
                                         msg.header.frame_id), count_drop=False)
 
     def on_camera_info(self, msg: object) -> None:
+        check_frame(msg, 'camera_info', self.config.frame_id)
         self._info = (messages.stamp_ns(msg), info_intrinsics(msg))
 
     def _check_stamp(self, msg: object, now_ns: int, what: str) -> None:

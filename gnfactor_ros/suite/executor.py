@@ -124,6 +124,7 @@ class MotionExecutor:
         self.q: np.ndarray | None = None            # (7,) latest joint positions
         self.qd: np.ndarray | None = None           # (7,)
         self.joints_at = -math.inf
+        self.joints_sent_at: float | None = None    # when the latest was published, if known
         self._last_tick: float | None = None
         self.drives: collections.deque = collections.deque(maxlen=500)   # (time, drive rad)
         self._handled: set[tuple[int, int]] = set()
@@ -133,9 +134,12 @@ class MotionExecutor:
         self._drive_at_command = 0.0
 
     # -- inputs ------------------------------------------------------------------------------
-    def on_joint_state(self, msg: object, now: float) -> None:
+    def on_joint_state(self, msg: object, now: float, sent: float | None = None) -> None:
+        """A joint state received at `now`; `sent`: when its publisher sent it (the DDS source
+        timestamp, same clock), which only goes into the stale verdict's message."""
         self.q, self.qd = tm.joint_positions(msg, self.joint_names)
         self.joints_at = now
+        self.joints_sent_at = sent
 
     def on_gripper_state(self, msg: object, now: float) -> None:
         self.drives.append((now, tm.gripper_drive(msg)))
@@ -202,8 +206,12 @@ class MotionExecutor:
         if self.estop:
             return self._stop('emergency_stop', 'emergency stop')
         if now - self.joints_at > c.stale_after_s and not stalled:
+            # Whose gap: the send time says whether the publisher paused or the delivery did
+            # (launch sim under load: the stand-in had sent nothing for as long).
+            sent = '' if self.joints_sent_at is None else (
+                f'; the last was sent {now - self.joints_sent_at:.3f} s ago')
             return self._stop('joint_states_stale', f'no joint state for '
-                              f'{now - self.joints_at:.3f} s (> {c.stale_after_s} s)')
+                              f'{now - self.joints_at:.3f} s (> {c.stale_after_s} s{sent})')
         if self.phase == 'moving':
             return self._monitor_motion(now)
         return self._monitor_gripper(now)
