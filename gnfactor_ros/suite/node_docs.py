@@ -49,7 +49,8 @@ def render() -> str:
              'Generated from the config dataclasses and config/<node>.yaml by',
              '`python -m gnfactor_ros.suite.node_docs > msgs_doc/nodes.md` (a test keeps it '
              'current).', 'Every node runs as `ros2 run gnfactor_ros <node>` after colcon '
-             'build, or as', '`python -m gnfactor_ros.nodes.<node>`, and takes '
+             'build, or as', '`python -P -m gnfactor_ros.nodes.<node>` (-P: a gnfactor_ros/ '
+             'folder in the current directory never shadows the installed package), and takes '
              '`--ros-args -p name:=value` or `--params-file config/<node>.yaml`.', '']
     for node in NODE_CONFIGS:
         cls = config_class(node)
