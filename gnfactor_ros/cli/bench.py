@@ -5,23 +5,28 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import time
 from pathlib import Path
 
 import torch
 
+from gnfactor_ros.bench import faults
 from gnfactor_ros.bench.learning import LearningBenchConfig, POLICIES, run_learning_bench, ship
 from gnfactor_ros.bench.suite import BenchSettings, CASES, run_suite
 from gnfactor_ros.bench.timing import markdown_table
 
 HELP = ('benchmark voxelizer, attention, policy forward, training step, the node suite '
-        '(markdown table); `bench learning`: GNFactor vs PerAct trained and evaluated alike')
+        '(markdown table); `bench learning`: GNFactor vs PerAct trained and evaluated alike; '
+        '`bench faults`: the fault suite (each fault injected, expected vs observed)')
 LEARNING = 'learning'
+FAULTS = 'faults'
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('groups', nargs='*', metavar='GROUP',
                         help=f'run only these groups (default: all of {", ".join(CASES)}); '
-                             f'or `{LEARNING}` alone: the learning comparison (flags below)')
+                             f'or `{LEARNING}` alone: the learning comparison (flags below); '
+                             f'or `{FAULTS}` alone: the fault suite')
     parser.add_argument('--configs', nargs='+', default=['paper', 'cpu'],
                         help='model configs for the policy and training rows')
     parser.add_argument('--repeats', type=int, default=5, help='timed repeats per case')
@@ -29,8 +34,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='tiny sizes and 1 repeat: checks the suite runs, numbers mean little')
     parser.add_argument('--device', default='cuda' if torch.cuda.is_available() else 'cpu')
     parser.add_argument('--out', type=Path,
-                        help='speed: also write the table to this markdown file; learning: the '
-                             'run folder (default out/bench_learning)')
+                        help='speed and faults: also write the table to this markdown file; '
+                             'learning: the run folder (default out/bench_learning)')
     learning = parser.add_argument_group(
         f'{LEARNING}', 'train GNFactor and PerAct on the same demos with the same budget, '
         'evaluate both closed loop and offline, print the side-by-side table; every stage '
@@ -75,6 +80,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                           help='also write deployment checkpoints (no optimizer) of both, their '
                                'logs and the table to DIR (the repository\'s models/cpu/)')
     learning.add_argument('--no-progress', action='store_true', help='no progress bars')
+    fault_group = parser.add_argument_group(
+        f'{FAULTS}', 'inject each fault of issue 13 (real node processes over DDS on private '
+        'ROS domains, or the validator itself), print case | expected | observed | pass and '
+        '"N of M pass"; exit 1 when one fails')
+    fault_group.add_argument('--cases', nargs='+', default=[], metavar='WORD',
+                             help='run only the cases whose name contains one of these words '
+                                  '(e.g. e-stop, bag, 7:)')
 
 
 def run_learning(args: argparse.Namespace) -> int:
@@ -104,7 +116,26 @@ def run_learning(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_faults(args: argparse.Namespace) -> int:
+    cases = faults.select(faults.all_cases(), args.cases)
+    load, start = os.getloadavg()[0], time.monotonic()
+    results = faults.run_faults(cases)
+    header = (f'gnfactor bench faults on {platform.machine()}, {os.cpu_count()} cores, load '
+              f'average {load:.1f} at the start; {time.monotonic() - start:.0f} s')
+    text = f'{header}\n\n{faults.markdown_table(results)}\n\n{faults.count_line(results)}'
+    print(text)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text + '\n')
+        print(f'wrote {args.out}')
+    return 0 if all(r.passed for r in results) else 1
+
+
 def run(args: argparse.Namespace) -> int:
+    if FAULTS in args.groups:
+        if args.groups != [FAULTS]:
+            raise ValueError(f'groups {args.groups}: `{FAULTS}` runs alone')
+        return run_faults(args)
     if LEARNING in args.groups:
         if args.groups != [LEARNING]:
             raise ValueError(f'groups {args.groups}: `{LEARNING}` runs alone')

@@ -242,6 +242,11 @@ def run_node(factory: Callable[[], SuiteNode], args: list[str] | None = None) ->
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0
     finally:
+        # A Ctrl-C can reach both rclpy (which shuts the context down, ending the loop) and
+        # Python (a KeyboardInterrupt still pending): ignored from here, it cannot escape the
+        # clean-up below and kill the process by the signal (exit -2).
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         executor.shutdown()
         if node is not None:
             node.destroy_node()
