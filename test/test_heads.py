@@ -190,3 +190,18 @@ def test_local_heads_refuse_missing_proprio_and_bad_index():
         heads(volume, torch.zeros(2, 4), target_index=torch.zeros(2, 2, dtype=torch.long))
     with pytest.raises(ValueError, match="action_features='pooled'"):
         HeadsConfig(action_features='pooled')
+
+
+def test_pointwise_fuse_gates_the_volume_per_voxel():
+    heads = QHeads(HeadsConfig(fuse_channels=8, fuse_kernel_size=1), in_channels=16)
+    conv = heads.fuse[0]
+    assert conv.kernel_size == (1, 1, 1) and conv.padding == (0, 0, 0)
+    volume = torch.randn(1, 16, 4, 5, 6)
+    fused = heads.fuse(volume)
+    # A per-voxel layer: changing one voxel changes the fused features of that voxel alone.
+    changed = volume.clone()
+    changed[0, :, 1, 2, 3] += 5.0
+    moved = (heads.fuse(changed) - fused).abs().sum(dim=1)[0] > 0       # (X, Y, Z)
+    assert moved[1, 2, 3] and moved.sum() == 1
+    with pytest.raises(ValueError, match='fuse_kernel_size=2'):
+        HeadsConfig(fuse_kernel_size=2)

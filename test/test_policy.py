@@ -182,3 +182,22 @@ def test_scene_keyframe_box_is_validated():
         SceneConfig(keyframe_min=(0.0, 0.0, 0.0))
     with pytest.raises(ConfigError, match='keyframe box'):
         SceneConfig(keyframe_min=(0.0, 0.0, float('nan')), keyframe_max=(1.0, 1.0, 1.0))
+
+
+def test_bf16_select_action_runs_the_network_in_bf16_and_decodes_in_fp32(cpu_config):
+    torch.manual_seed(0)
+    policy = GNFactorPolicy(cpu_config).eval()
+    obs = _observation(cpu_config, random_batch(cpu_config, 1, CPU))
+    dtypes = []
+    policy.encoder.register_forward_hook(lambda module, args, out: dtypes.append(out.dtype))
+    fp32 = policy.select_action(obs)
+    policy.precision = 'bf16'
+    bf16 = policy.select_action(obs)
+    assert dtypes == [torch.float32, torch.bfloat16]
+    assert bf16.top_voxel_scores.dtype == np.float32
+    # bf16 rounding moves the logits a little: the bf16 choice is among fp32's best voxels.
+    best = {tuple(np.round(c, 6)) for c in fp32.top_voxel_centres}
+    assert tuple(np.round(bf16.top_voxel_centres[0], 6)) in best
+    with pytest.raises(ValueError, match=r"precision='fp16': expected one of \('fp32', 'bf16'\)"):
+        policy.precision = 'fp16'
+    assert policy.precision == 'bf16'

@@ -152,7 +152,8 @@ def test_rebuilds_on_changed_setting_or_bag(cache, tmp_path):
 
 @pytest.mark.parametrize('field, value', [('views_per_sample', -1), ('feature_pool', 0),
                                           ('teacher', 'no_such_teacher'),
-                                          ('model_config', 'no_such_config')])
+                                          ('model_config', 'no_such_config'),
+                                          ('demo_stride', -1)])
 def test_config_rejects_bad_values(field, value):
     with pytest.raises(ConfigError, match=str(value)):
         DatasetConfig(**{field: value})
@@ -169,7 +170,8 @@ def test_items_collate_into_a_policy_batch(cache, model, language):
               BatchKey.TRANSLATION_INDEX: (3,), BatchKey.ROTATION_INDEX: (3,),
               BatchKey.GRIPPER_OPEN: (), BatchKey.IGNORE_COLLISION: (),
               BatchKey.RAY_ORIGINS: (16, 3), BatchKey.RAY_DIRECTIONS: (16, 3),
-              BatchKey.RAY_RGB: (16, 3), BatchKey.RAY_FEATURE: (16, 384)}
+              BatchKey.RAY_RGB: (16, 3), BatchKey.RAY_FEATURE: (16, 384),
+              BatchKey.RAY_VALID: ()}
     assert {k: tuple(v.shape) for k, v in item.items()} == shapes
     assert item[BatchKey.GRID][9].sum() > 100                  # occupied voxels
     # Deterministic in (seed, index, epoch); another epoch draws other rays.
@@ -207,3 +209,40 @@ def test_baseline_items_and_augment(cache, model, language):
     batch = collate([plain[i] for i in range(2)])
     loss, _ = GNFactorPolicy(baseline)(batch)
     assert torch.isfinite(loss)
+
+
+def test_demo_augmentation_adds_frames_between_keyframes(cache, model, language, tmp_path):
+    stride = 3
+    augmented = build_dataset([BAG], tmp_path / 'cache', DatasetConfig(demo_stride=stride),
+                              progress=False)
+    assert augmented.manifest_hash != cache.manifest_hash
+    assert 'demo_stride' not in DatasetConfig().identity()     # caches built before stay valid
+    entries = [augmented.entry(i) for i in range(len(augmented))]
+    keyframe_entries = [e for e in entries if not e['demo_augmented']]
+    extra = [e for e in entries if e['demo_augmented']]
+    assert [e['id'] for e in keyframe_entries] == cache.samples
+    assert len(extra) >= len(keyframe_entries)
+    first = {e['step']: e['frame'] for e in keyframe_entries}
+    # A step's keyframe fires at the next step's first frame (or after the last step's).
+    ends = {step: first.get(step + 1, 10 ** 9) for step in first}
+    for e in extra:
+        step = e['step']
+        assert first[step] < e['frame'] < ends[step] and (e['frame'] - first[step]) % stride == 0
+        assert e['views'] == []
+        same = keyframe_entries[step]
+        assert e['keyframe_position'] == same['keyframe_position']
+        assert e['keyframe_gripper_open'] == same['keyframe_gripper_open']
+    # The field's dataset keeps the view-less frames: they train the action heads only.
+    dataset = TrainingDataset(augmented, model, augment=None, num_rays=16, seed=0,
+                              language=language)
+    assert len(dataset) == len(augmented)
+    valid = {augmented.entry(dataset.indices[i])['demo_augmented']:
+             float(dataset[i][BatchKey.RAY_VALID]) for i in range(len(dataset))}
+    assert valid == {False: 1.0, True: 0.0}
+    mixed = [i for i in range(len(dataset))
+             if augmented.entry(dataset.indices[i])['demo_augmented']][:1] + [0]
+    batch = collate([dataset[i] for i in mixed])
+    torch.manual_seed(0)
+    loss, logs = GNFactorPolicy(model)(batch)
+    assert torch.isfinite(loss) and np.isfinite(logs['psnr'])
+    assert logs['ray_valid_fraction'] == 0.5

@@ -27,7 +27,7 @@ from gnfactor_ros.model.attention import Attention
 from gnfactor_ros.model.batch import BatchKey, random_batch
 from gnfactor_ros.model.config import GNFactorConfig, load_config
 from gnfactor_ros.model.lamb import build_optimizer
-from gnfactor_ros.model.policy import GNFactorPolicy
+from gnfactor_ros.model.policy import GNFactorPolicy, inference_autocast
 
 LOG = logging.getLogger(__name__)
 CAMERA_HZ = 30.0
@@ -99,10 +99,12 @@ def _policy_and_batch(config: GNFactorConfig, settings: BenchSettings, batch_siz
     return policy, random_batch(config, batch_size, torch.device(settings.device))
 
 
-def _matmul_reference(settings: BenchSettings) -> tuple[Timing, float]:
+def _matmul_reference(settings: BenchSettings,
+                      dtype: torch.dtype = torch.float32) -> tuple[Timing, float]:
+    """A square matmul in dtype: the machine's peak for that precision, in the same run."""
     size = 512 if settings.quick else 2048
-    a = torch.randn(size, size, device=settings.device)
-    b = torch.randn(size, size, device=settings.device)
+    a = torch.randn(size, size, device=settings.device).to(dtype)
+    b = torch.randn(size, size, device=settings.device).to(dtype)
     timing = measure(lambda: a @ b, repeats=settings.repeats)
     return timing, 2 * size ** 3 / timing.median_s / 1e9
 
@@ -110,6 +112,7 @@ def _matmul_reference(settings: BenchSettings) -> tuple[Timing, float]:
 def bench_policy(settings: BenchSettings) -> list[Row]:
     rows = []
     matmul, matmul_gflops = _matmul_reference(settings)
+    _, bf16_matmul_gflops = _matmul_reference(settings, torch.bfloat16)
     for name in settings.configs:
         config = load_config(name)
         policy, batch = _policy_and_batch(config, settings, 1)
@@ -128,6 +131,13 @@ def bench_policy(settings: BenchSettings) -> list[Row]:
                         f'{counter.get_total_flops() / 1e9:.1f} GFLOP at {gflops:.1f} GFLOP/s; '
                         'ratio = achieved / matmul GFLOP/s',
                         ratio_override=gflops / matmul_gflops))
+        with torch.no_grad(), inference_autocast(torch.device(settings.device), 'bf16'):
+            bf16 = measure(lambda: policy.encode_and_act(*inputs), repeats=settings.repeats)
+        bf16_gflops = counter.get_total_flops() / bf16.median_s / 1e9
+        rows.append(Row('policy forward', f'{name} bf16 autocast (batch 1, no grad)', bf16,
+                        'the fp32 forward above', forward,
+                        f'{bf16_gflops:.1f} GFLOP/s = {bf16_gflops / bf16_matmul_gflops:.0%} of '
+                        f'the bf16 matmul ({bf16_matmul_gflops:.0f} GFLOP/s); ratio = speed-up'))
     return rows
 
 

@@ -28,7 +28,7 @@ from gnfactor_ros.core.voxelizer import Voxelizer
 from gnfactor_ros.model.batch import PolicyObservation
 from gnfactor_ros.model.checkpoint import load_checkpoint
 from gnfactor_ros.model.config import load_config
-from gnfactor_ros.model.policy import GNFactorPolicy
+from gnfactor_ros.model.policy import GNFactorPolicy, PRECISIONS
 from gnfactor_ros.paths import share_dir
 
 HELP = ('run the main job: replay a shipped bag, the expert and the policy closed loop in the '
@@ -59,6 +59,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--bag', type=Path,
                         help='demo bag to replay (default: the shipped bag of --task)')
     parser.add_argument('--device', default='cuda' if torch.cuda.is_available() else 'cpu')
+    parser.add_argument('--precision', choices=PRECISIONS, default='fp32',
+                        help='network precision (bf16: autocast, AMX on CPU)')
     parser.add_argument('--out', type=Path, default=Path('out/demo'),
                         help='folder for demo.png')
 
@@ -168,6 +170,7 @@ def run(args: argparse.Namespace) -> int:
               f'success {cell.success()}')
 
         policy, described = _policy(args, device)
+        policy.precision = args.precision
         config = policy.config
         voxelizer = Voxelizer(config.scene, device=device)
         obs = cell.reset(args.task, args.variation, args.seed)

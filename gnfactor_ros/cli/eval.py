@@ -15,6 +15,7 @@ from pathlib import Path
 
 import torch
 
+from gnfactor_ros.model.policy import PRECISIONS
 from gnfactor_ros.sim.tasks import TASKS, VARIANTS
 
 HELP = ('evaluate a checkpoint closed loop on the simulated cell (per-task success over seeds) '
@@ -45,6 +46,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--bags', type=Path,
                         help='held-out demo bag or folder of bags for offline keyframe metrics')
     parser.add_argument('--device', default='cuda' if torch.cuda.is_available() else 'cpu')
+    parser.add_argument('--precision', choices=PRECISIONS, default='fp32',
+                        help='network precision (bf16: autocast, AMX on CPU)')
     parser.add_argument('--out', type=Path, default=Path('out/eval'), help='output folder')
     parser.add_argument('--no-progress', action='store_true', help='no progress bars')
 
@@ -59,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     elif args.do_nothing:
         factory, predictor, title = DoNothingPolicy, None, 'do-nothing policy'
     else:
-        predictor = CheckpointPolicy(args.checkpoint, args.device)
+        predictor = CheckpointPolicy(args.checkpoint, args.device, precision=args.precision)
 
         def factory(cell):
             return predictor

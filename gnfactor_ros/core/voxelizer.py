@@ -64,30 +64,29 @@ class Voxelizer:
         Returns the (10, N, N, N) grid with point and voxel counts.
         """
         pts, rgb = self._prepare(points, colors, 0)
-        lin, border = self._bin(pts)
-        grid = self._scatter(pts, rgb, lin, batch=1)[0]  # (10, N, N, N)
+        cell, inside = self._cells(pts, 0)
+        grid = self._scatter(pts[inside], rgb[inside], cell, batch=1)[0]  # (10, N, N, N)
         return VoxelGrid(grid=grid, num_points=int(pts.shape[0]),
-                         num_out_of_bounds=int(border.sum().item()),
+                         num_out_of_bounds=int(pts.shape[0] - cell.shape[0]),
                          num_occupied=int(grid[9].sum().item()))
 
     def voxelize_batch(self, clouds: Sequence[tuple[ArrayLike, ArrayLike]]) -> torch.Tensor:
         """Voxelize B clouds [(points (M_b, 3), colors (M_b, 3)), ...] -> (B, 10, N, N, N).
 
-        All clouds share one index_add: each cloud's linear indices are offset by b (N+2)^3.
+        All clouds share one scatter: cloud b's cells are offset by b N^3.
         """
         if len(clouds) == 0:
             raise ValueError('voxelize_batch got 0 clouds: expected at least one')
-        all_pts, all_rgb, all_lin = [], [], []
-        cells = self._padded ** 3
+        all_pts, all_rgb, all_cells = [], [], []
         for b, cloud in enumerate(clouds):
             if len(cloud) != 2:
                 raise ValueError(f'cloud {b} has {len(cloud)} parts: expected (points, colors)')
             pts, rgb = self._prepare(cloud[0], cloud[1], b)
-            lin, _ = self._bin(pts)
-            all_pts.append(pts)
-            all_rgb.append(rgb)
-            all_lin.append(lin + b * cells)
-        return self._scatter(torch.cat(all_pts), torch.cat(all_rgb), torch.cat(all_lin),
+            cell, inside = self._cells(pts, b)
+            all_pts.append(pts[inside])
+            all_rgb.append(rgb[inside])
+            all_cells.append(cell)
+        return self._scatter(torch.cat(all_pts), torch.cat(all_rgb), torch.cat(all_cells),
                              batch=len(clouds))  # (B, 10, N, N, N)
 
     def _prepare(self, points: ArrayLike, colors: ArrayLike,
@@ -129,34 +128,43 @@ class Voxelizer:
             value = value.copy()
         return torch.as_tensor(value, device=self.device)
 
-    def _bin(self, pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Linear index (M,) into the padded (N+2)^3 grid and the border mask (M,) per point."""
-        top = self._padded - 1
-        ijk = torch.floor((pts - self._shifted_min) / self._res)  # (M, 3)
-        ijk = ijk.clamp_(0, top).to(torch.int64)  # (M, 3)
-        border = ((ijk == 0) | (ijk == top)).any(dim=1)  # (M,)
-        p = self._padded
-        lin = (ijk[:, 0] * p + ijk[:, 1]) * p + ijk[:, 2]  # (M,) row-major over (X, Y, Z)
-        return lin, border
+    def _cells(self, pts: torch.Tensor, batch_index: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Cell index in the batch's cropped B N^3 grid (M',) of the points inside, and the mask
+        (M,) of those points (the others land in the padding layer of the (N+2)^3 grid).
 
-    def _scatter(self, pts: torch.Tensor, rgb: torch.Tensor, lin: torch.Tensor,
-                 batch: int) -> torch.Tensor:
-        """Scatter-mean [xyz, rgb] by linear index; return the cropped (B, 10, N, N, N) grid.
-
-        Sparse: only the occupied voxels are averaged (sort-based unique, then a (K, 7)
-        index_add) and written into a zeroed grid. The dense (N+2)^3 sum grid of the direct
-        transcription spent most of its time on passes over empty voxels (3x slower at 640x480,
-        5x at 128x128 on this machine).
+        PerAct's bin floor((p - (min - res)) / res) clamped to [0, N+1] is inside iff it lies in
+        1..N on every axis; computed once in int32 (cells < 2^31 for any realistic batch).
         """
-        p, n = self._padded, self.scene.voxel_size
-        b_index, rest = lin // p ** 3, lin % p ** 3                          # (M,), (M,)
-        ijk = torch.stack([rest // (p * p), (rest // p) % p, rest % p], dim=1) - 1  # (M, 3)
-        inside = ((ijk >= 0) & (ijk < n)).all(dim=1)                         # (M,) not border
-        ijk, b_index = ijk[inside], b_index[inside]
-        cell = (b_index * n + ijk[:, 0]) * n * n + ijk[:, 1] * n + ijk[:, 2]  # (M',) in B N^3
-        cells, inverse = torch.unique(cell, return_inverse=True)             # (K,), (M',)
+        n = self.scene.voxel_size
+        ijk = torch.floor((pts - self._shifted_min) / self._res)            # (M, 3) float32
+        ijk = ijk.clamp_(0, n + 1).to(torch.int32) - 1                       # (M, 3) in -1..N
+        inside = ((ijk >= 0) & (ijk < n)).all(dim=1)                         # (M,)
+        ijk = ijk[inside]                                                    # (M', 3)
+        base = batch_index * n ** 3
+        if base + n ** 3 >= 2 ** 31:
+            ijk = ijk.to(torch.int64)
+        cell = (ijk[:, 0] * n + ijk[:, 1]) * n + ijk[:, 2] + base            # (M',)
+        return cell, inside
+
+    def _scatter(self, pts: torch.Tensor, rgb: torch.Tensor, cell: torch.Tensor,
+                 batch: int) -> torch.Tensor:
+        """Scatter-mean [xyz, rgb] of the inside points by cell; the (B, 10, N, N, N) grid.
+
+        Sparse: only the K occupied voxels are averaged ((K, 7) index_add) and written into a
+        zeroed grid. The occupied cells come from a B N^3 bool map (nonzero gives them sorted,
+        as torch.unique did) and a slot map gives each point its row, so no sort of the M
+        points (torch.unique's sort was most of the time at 640x480). Sums accumulate in point
+        order, as before, so the grid is bit-identical.
+        """
+        n = self.scene.voxel_size
+        occupied_map = torch.zeros(batch * n ** 3, dtype=torch.bool, device=self.device)
+        occupied_map[cell] = True
+        cells = occupied_map.nonzero().squeeze(1)                            # (K,) sorted
+        slot = torch.empty(batch * n ** 3, dtype=torch.int64, device=self.device)
+        slot[cells] = torch.arange(cells.shape[0], device=self.device)
+        inverse = slot[cell]                                                 # (M',)
         ones = torch.ones((pts.shape[0], 1), dtype=torch.float32, device=self.device)
-        values = torch.cat([pts, rgb, ones], dim=1)[inside]                  # (M', 7)
+        values = torch.cat([pts, rgb, ones], dim=1)                          # (M', 7)
         sums = torch.zeros((cells.shape[0], 7), dtype=torch.float32, device=self.device)
         sums.index_add_(0, inverse, values)                                  # (K, 7)
         mean = sums[:, :6] / sums[:, 6:7]                                    # (K, 6), count >= 1

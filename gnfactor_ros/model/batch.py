@@ -30,6 +30,9 @@ class BatchKey:
     RAY_RGB = 'ray_rgb'                             # (B, R, 3) float in [0, 1]
     RAY_FEATURE = 'ray_feature'                     # (B, R, F) teacher features
     RAY_DEPTH = 'ray_depth'                         # (B, R) distance along the ray (optional)
+    # (B,) 1.0 where the sample has target views, 0.0 where its rays are placeholders (a demo-
+    # augmented frame has no views); optional, absent = every sample supervises the field.
+    RAY_VALID = 'ray_valid'
 
     ACTION_KEYS = (TRANSLATION_INDEX, ROTATION_INDEX, GRIPPER_OPEN, IGNORE_COLLISION)
     RAY_KEYS = (RAY_ORIGINS, RAY_DIRECTIONS, RAY_RGB, RAY_FEATURE)

@@ -148,6 +148,10 @@ class HeadsConfig:
     rotation_bins: int = 72          # 360 / 5 degrees per axis
     mlp_hidden: int = 256
     fuse_channels: int = 0           # 0 = paper (one conv); official code: 128 (PerAct `final`)
+    # The fuse block's kernel: 3 is PerAct's `final`; 1 is a per-voxel layer (27x cheaper) that
+    # still lets the language-conditioned v_PT gate the local features v non-linearly (without
+    # a fuse, Q_trans is a linear sum of the two).
+    fuse_kernel_size: int = 3
     action_features: str = 'global'  # 'global' (paper) | 'local' (module docstring)
 
     def __post_init__(self) -> None:
@@ -157,6 +161,8 @@ class HeadsConfig:
                  f'heads.rotation_bins={self.rotation_bins}: expected a divisor of 360')
         _require(self.mlp_hidden > 0, f'heads.mlp_hidden={self.mlp_hidden}: expected > 0')
         _require(self.fuse_channels >= 0, f'heads.fuse_channels={self.fuse_channels}: >= 0')
+        _require(self.fuse_kernel_size in (1, 3),
+                 f'heads.fuse_kernel_size={self.fuse_kernel_size}: expected 1 or 3')
 
     @property
     def rotation_resolution_deg(self) -> float:
@@ -174,9 +180,14 @@ class LossConfig:
     # stored in the checkpoint) before the MSE. Unit-norm teacher vectors have a per-channel std
     # of about 0.05, so their raw MSE gives the encoder almost no gradient.
     standardize_features: bool = False
+    # > 0: Gaussian label distributions of this width (voxels / rotation bins) instead of
+    # one-hot labels; 0 is PerAct's cross-entropy.
+    translation_label_sigma: float = 0.0
+    rotation_label_sigma: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ('action_weight', 'lambda_recon', 'lambda_feat'):
+        for name in ('action_weight', 'lambda_recon', 'lambda_feat', 'translation_label_sigma',
+                     'rotation_label_sigma'):
             _require(getattr(self, name) >= 0, f'loss.{name}={getattr(self, name)}: >= 0')
 
 

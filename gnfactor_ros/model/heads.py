@@ -11,7 +11,8 @@ scene the same rotation (measured: one roll for every open_drawer sample, 65 deg
 voxel is the label's in training (teacher forcing, as the target is known) and the argmax of
 Q_trans at inference, so the two heads agree on where the gripper goes.
 
-heads.fuse_channels > 0 first applies PerAct's `final` block, u = ReLU(Conv3d k3 (u) -> fuse).
+heads.fuse_channels > 0 first applies PerAct's `final` block, u = ReLU(Conv3d k3 (u) -> fuse);
+heads.fuse_kernel_size 1 makes it a per-voxel layer, 27x cheaper, still non-linear.
 The official GNFactor code has it (256 -> 128): at 100^3 that one conv is 1.8 TFLOP per sample,
 about 7x the rest of the network, so the paper's single conv (fuse_channels 0) is the default.
 
@@ -152,7 +153,9 @@ class QHeads(nn.Module):
         self.config = config
         self.in_channels = in_channels
         fused = config.fuse_channels or in_channels
-        self.fuse = (nn.Sequential(nn.Conv3d(in_channels, fused, kernel_size=3, padding=1),
+        kernel = config.fuse_kernel_size
+        self.fuse = (nn.Sequential(nn.Conv3d(in_channels, fused, kernel_size=kernel,
+                                             padding=kernel // 2),
                                    nn.ReLU()) if config.fuse_channels else nn.Identity())
         self.translation = OneChannelConv3d(fused)
         hidden = config.mlp_hidden

@@ -7,6 +7,7 @@ config has `use_neural_field` (False gives the PerAct baseline from the same cod
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,6 +24,18 @@ from gnfactor_ros.model.perceiver import PerceiverIO
 from gnfactor_ros.model.rays import Rays
 from gnfactor_ros.model.renderer import NeuralRenderer, RenderPasses
 from gnfactor_ros.model.unet3d import VoxelEncoder
+
+# Inference precisions: fp32, or bf16 autocast (AMX on CPUs that have it, tensor cores on CUDA).
+PRECISIONS = ('fp32', 'bf16')
+
+
+def inference_autocast(device: torch.device, precision: str) -> contextlib.AbstractContextManager:
+    """The context select_action runs the network in: none for fp32, torch.autocast for bf16."""
+    if precision not in PRECISIONS:
+        raise ValueError(f'precision={precision!r}: expected one of {PRECISIONS}')
+    if precision == 'fp32':
+        return contextlib.nullcontext()
+    return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
 
 
 @dataclass(frozen=True)
@@ -82,6 +95,18 @@ class GNFactorPolicy(nn.Module):
         self.register_buffer('bounds_max', torch.tensor(scene.bounds_max, dtype=torch.float32))
         self.action_coder = ActionCoder(scene, rotation_bins=config.heads.rotation_bins)
         self._step = 0
+        self._precision = 'fp32'
+
+    @property
+    def precision(self) -> str:
+        """select_action's network precision, one of PRECISIONS (training ignores it)."""
+        return self._precision
+
+    @precision.setter
+    def precision(self, value: str) -> None:
+        if value not in PRECISIONS:
+            raise ValueError(f'precision={value!r}: expected one of {PRECISIONS}')
+        self._precision = value
 
     @property
     def device(self) -> torch.device:
@@ -160,8 +185,9 @@ class GNFactorPolicy(nn.Module):
                                   batch[BatchKey.LANG_TOKENS], batch.get(BatchKey.LANG_MASK),
                                   target_index=batch[BatchKey.TRANSLATION_INDEX])
         targets = [batch[k] for k in BatchKey.ACTION_KEYS]
-        act = action_loss(out.q, *targets)
         loss_cfg = self.config.loss
+        act = action_loss(out.q, *targets, translation_sigma=loss_cfg.translation_label_sigma,
+                          rotation_sigma=loss_cfg.rotation_label_sigma)
         action_term = loss_cfg.action_weight * act.total
         loss = action_term
         logs = {'loss_translation': act.translation.item(), 'loss_rotation': act.rotation.item(),
@@ -170,15 +196,22 @@ class GNFactorPolicy(nn.Module):
         if self.renderer is not None:
             passes = self.render(out.volume, batch)
             recon = reconstruction_loss(passes, batch[BatchKey.RAY_RGB],
-                                        self._feature_targets(batch[BatchKey.RAY_FEATURE]))
+                                        self._feature_targets(batch[BatchKey.RAY_FEATURE]),
+                                        valid=batch.get(BatchKey.RAY_VALID))
             recon_total = recon.total(loss_cfg.lambda_feat)
             recon_term = loss_cfg.lambda_recon * recon_total
             loss = loss + recon_term
             logs.update({'loss_rgb': recon.rgb.item(), 'loss_feature': recon.feature.item(),
                          'loss_recon': recon_total.item(), 'psnr': recon.psnr.item()})
+            valid = batch.get(BatchKey.RAY_VALID)
+            if valid is not None:
+                logs['ray_valid_fraction'] = float(valid.float().mean())
             if self.measure_field_share and torch.is_grad_enabled():
-                logs['field_grad_share'] = field_gradient_share(action_term, recon_term,
-                                                                out.volume)
+                # A batch of demo-augmented frames only (no views) has no field gradient to
+                # measure: NaN, not a 0 that would drag the logged share down.
+                logs['field_grad_share'] = field_gradient_share(
+                    action_term, recon_term, out.volume) \
+                    if valid is None or bool(valid.sum() > 0) else float('nan')
         logs['loss'] = loss.item()
         return loss, logs
 
@@ -192,10 +225,14 @@ class GNFactorPolicy(nn.Module):
         step = obs.step if obs.step is not None else self._step
         proprio = make_proprio(obs.gripper_open, obs.finger_positions, step,
                                self.config.episode_keyframes)
-        out = self.encode_and_act(obs.grid[None].to(self.device), proprio[None].to(self.device),
-                                  obs.lang_tokens[None].to(self.device),
-                                  obs.lang_mask[None].to(self.device))
-        q = out.q
+        with inference_autocast(self.device, self.precision):
+            out = self.encode_and_act(obs.grid[None].to(self.device),
+                                      proprio[None].to(self.device),
+                                      obs.lang_tokens[None].to(self.device),
+                                      obs.lang_mask[None].to(self.device))
+        # Decoding (argmax, softmax, masking) in fp32 whatever the network ran in.
+        q = QOutput(*(logits.float() for logits in (out.q.translation, out.q.rotation,
+                                                    out.q.gripper, out.q.collision)))
         # Only voxels a keyframe may be sent to compete (the heads read the same argmax).
         translation = q.translation.masked_fill(~self.keyframe_mask, float('-inf'))
         discrete = DiscreteAction(

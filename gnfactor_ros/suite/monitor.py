@@ -60,6 +60,7 @@ class DemoStep:
     position: np.ndarray                # (3,) m, TCP at the keyframe
     quaternion_xyzw: np.ndarray         # (4,)
     gripper_open: bool
+    keyframe_ns: int                    # bag time of the front frame where the keyframe fires
 
 
 @dataclass(frozen=True)
@@ -85,7 +86,7 @@ def demo_episode(path: Path) -> DemoEpisode:
         stamp = int(episode.stamps_ns[key])
         at = max(0, int(np.searchsorted(pose_stamps, stamp, side='right')) - 1)
         steps.append(DemoStep(int(episode.stamps_ns[start]) - 1, poses[at][1], poses[at][2],
-                              bool(episode.gripper_open[key])))
+                              bool(episode.gripper_open[key]), stamp))
     return DemoEpisode(str(path), episode.custom.get('task', Path(path).name),
                        episode.instruction, tuple(steps))
 

@@ -34,7 +34,7 @@ from gnfactor_ros.model.batch import PolicyObservation
 from gnfactor_ros.model.checkpoint import CheckpointError, load_checkpoint, read_checkpoint
 from gnfactor_ros.paths import resolve_package_path
 from gnfactor_ros.model.config import GNFactorConfig, load_config
-from gnfactor_ros.model.policy import GNFactorPolicy, PredictedKeyframe
+from gnfactor_ros.model.policy import GNFactorPolicy, PRECISIONS, PredictedKeyframe
 from gnfactor_ros.suite.grid_check import check_grid
 from gnfactor_ros.suite.health import Health
 from gnfactor_ros.suite.params import param
@@ -55,6 +55,8 @@ class PolicyConfig:
                             "shipped models/cpu/gnfactor.pt; '' = UNTRAINED random weights)")
     model_config: str = param("model config ('cpu', 'paper' or a path): scene of the grids")
     device: str = param("torch device: 'cpu' or 'cuda' (when available)")
+    precision: str = param("network precision: 'fp32' or 'bf16' (autocast: AMX on CPUs that "
+                           "have it, tensor cores on CUDA)")
     trigger: str = param("'step_request' (answer StepRequests) or 'every_frame'")
     top_k: int = param('translation voxels shown as Q-map markers')
     torch_threads: int = param('torch intra-op threads (0 = torch default)')
@@ -67,6 +69,8 @@ class PolicyConfig:
     def __post_init__(self) -> None:
         if self.trigger not in TRIGGERS:
             raise ValueError(f'trigger={self.trigger!r}: expected one of {TRIGGERS}')
+        if self.precision not in PRECISIONS:
+            raise ValueError(f'precision={self.precision!r}: expected one of {PRECISIONS}')
         if self.device.split(':')[0] not in ('cpu', 'cuda'):
             raise ValueError(f"device={self.device!r}: expected 'cpu' or 'cuda[:n]'")
         if self.top_k < 1 or self.torch_threads < 0 or not self.process_period_s > 0:
@@ -150,6 +154,7 @@ class PolicyRunner:
             if config.torch_threads:
                 torch.set_num_threads(config.torch_threads)
             self.policy, self.untrained = build_policy(config, self.device)
+            self.policy.precision = config.precision
             self.model = self.policy.config
             n = self.model.scene.voxel_size
             if config.top_k > n ** 3:

@@ -58,6 +58,10 @@ class DatasetConfig:
     views_per_sample: int = 0         # target views kept per sample (0 = all recorded)
     feature_pool: int = 1             # average-pool the teacher maps by this factor
     camera: str = 'front'             # the policy camera
+    # PerAct's demo augmentation: > 0 also makes a sample of every demo_stride-th front frame
+    # between a step's first frame and its keyframe, with that keyframe as the target (no target
+    # views: those exist at rest frames only). 0: one sample per keyframe step.
+    demo_stride: int = 0
     teacher_device: str = 'cpu'
 
     def __post_init__(self) -> None:
@@ -68,6 +72,9 @@ class DatasetConfig:
         require(isinstance(self.views_per_sample, int) and not isinstance(
             self.views_per_sample, bool) and self.views_per_sample >= 0,
             f'dataset.views_per_sample={self.views_per_sample!r}: expected an int >= 0')
+        require(isinstance(self.demo_stride, int) and not isinstance(self.demo_stride, bool)
+                and self.demo_stride >= 0,
+                f'dataset.demo_stride={self.demo_stride!r}: expected an int >= 0 (0 = off)')
         require(isinstance(self.feature_pool, int) and self.feature_pool >= 1,
                 f'dataset.feature_pool={self.feature_pool!r}: expected an int >= 1')
         require(isinstance(self.camera, str) and bool(self.camera.strip()),
@@ -82,6 +89,8 @@ class DatasetConfig:
     def identity(self) -> dict:
         """The settings that go into the manifest hash."""
         values = dataclasses.asdict(self)
+        if not values['demo_stride']:
+            del values['demo_stride']       # off: caches built before it existed stay valid
         return {k: v for k, v in values.items() if k not in _NOT_IDENTITY}
 
 

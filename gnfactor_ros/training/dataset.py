@@ -6,11 +6,11 @@ dimension; collate() stacks them. An item is a pure function of (seed, index, ep
 `dataset.epoch` (or call set_epoch) before each epoch, so a resumed run draws the same
 augmentation, target view and rays.
 
-With the neural field on, a sample without target views (see training/extract.py: views must
-be stamped exactly at the observation frame) cannot supervise the field, and the policy's
-forward needs rays for every batch element; such samples are then left out of the index
-(only_with_views=None follows model.use_neural_field; pass False to keep them for a policy
-without the field).
+With the neural field on, a sample without target views (training/extract.py: views are
+recorded at rest frames only, so a demo-augmented frame has none) still trains the action heads:
+its item carries placeholder rays and ray_valid 0, which the reconstruction loss leaves out
+(model/losses.py), and samples with views carry ray_valid 1. only_with_views=True keeps only
+the samples with views.
 """
 
 from __future__ import annotations
@@ -73,15 +73,15 @@ class TrainingDataset(torch.utils.data.Dataset):
         self.language = language
         self._tokens: dict[str, tuple[torch.Tensor, torch.Tensor]] = {}
         self.rays = model.use_neural_field
-        keep = model.use_neural_field if only_with_views is None else only_with_views
         with_views = [i for i in range(len(cache)) if cache.entry(i)['views']]
-        self.indices = with_views if keep else list(range(len(cache)))
-        if keep and len(with_views) < len(cache):
-            LOG.warning('dataset: %d of %d samples have target views; the neural field needs '
-                        'them, so the others are left out', len(with_views), len(cache))
-        if not self.indices:
+        self.indices = with_views if only_with_views else list(range(len(cache)))
+        if self.rays and len(with_views) < len(self.indices):
+            LOG.info('dataset: %d of %d samples have target views; the others train the action '
+                     'heads only (ray_valid 0)', len(with_views), len(self.indices))
+        if not self.indices or (self.rays and not with_views):
             raise ValueError(f'dataset cache {cache.directory}: no samples'
-                             + (' with target views' if keep else ''))
+                             + (' with target views (the neural field needs some)'
+                                if self.rays or only_with_views else ''))
 
     def feature_statistics(self, max_views: int = 64) -> tuple[torch.Tensor, torch.Tensor]:
         """Per-channel mean and std (F,) float32 of the teacher features over the training set.
@@ -156,9 +156,25 @@ class TrainingDataset(torch.utils.data.Dataset):
             BatchKey.IGNORE_COLLISION: torch.tensor(action.ignore_collision,
                                                     device=self.device),
         }
-        if self.rays and sample.views is not None and len(sample.views.names):
-            item.update(self._ray_item(sample, generator))
+        if self.rays:
+            has_views = sample.views is not None and len(sample.views.names) > 0
+            item.update(self._ray_item(sample, generator) if has_views
+                        else self._placeholder_rays())
+            item[BatchKey.RAY_VALID] = torch.tensor(float(has_views), device=self.device)
         return item
+
+    def _placeholder_rays(self) -> dict[str, torch.Tensor]:
+        """Rays for a sample without views: straight down through the scene box, zero targets.
+        ray_valid 0 keeps them out of the loss; real geometry keeps the renderer finite."""
+        scene, r = self.model.scene, self.num_rays
+        centre = (torch.tensor(scene.bounds_min) + torch.tensor(scene.bounds_max)) / 2
+        top = torch.tensor([float(centre[0]), float(centre[1]), float(scene.bounds_max[2]) + 1.0])
+        return {BatchKey.RAY_ORIGINS: top.expand(r, 3).clone().to(self.device),      # (R, 3)
+                BatchKey.RAY_DIRECTIONS: torch.tensor([0.0, 0.0, -1.0]).expand(r, 3)
+                .clone().to(self.device),                                         # (R, 3)
+                BatchKey.RAY_RGB: torch.zeros(r, 3, device=self.device),            # (R, 3)
+                BatchKey.RAY_FEATURE: torch.zeros(r, self.model.field.feature_dim,
+                                                  device=self.device)}            # (R, F)
 
     def _ray_item(self, sample: RawSample, generator: torch.Generator) -> dict[str, torch.Tensor]:
         views, v = sample.views, 0

@@ -121,7 +121,8 @@ class CheckpointPolicy:
     needs_images = True
 
     def __init__(self, checkpoint: str | Path | GNFactorPolicy,
-                 device: str | torch.device = 'cpu', *, camera: str = 'front') -> None:
+                 device: str | torch.device = 'cpu', *, camera: str = 'front',
+                 precision: str = 'fp32') -> None:
         self.device = torch.device(device)
         if isinstance(checkpoint, GNFactorPolicy):
             self.policy, self.described = checkpoint.to(self.device).eval(), 'in-memory policy'
@@ -129,6 +130,7 @@ class CheckpointPolicy:
             from gnfactor_ros.model.checkpoint import load_checkpoint
             self.policy, info = load_checkpoint(checkpoint, device=self.device)
             self.described = f'checkpoint {checkpoint} (step {info.step})'
+        self.policy.precision = precision              # validated by the policy
         self.config = self.policy.config
         self.camera = camera
         self.voxelizer = Voxelizer(self.config.scene, device=self.device)

@@ -7,6 +7,11 @@ has them (False otherwise). Target views are the other cameras' colour images st
 at the observation frame, with their camera_info K and the calibration's camera_to_base; a view
 the teacher cannot run on (sim_semantic without a segmentation image at that stamp) is left
 out, so a sample may have no views (views None).
+
+With DatasetConfig.demo_stride = n > 0 (PerAct's demo augmentation), every n-th front frame
+after a step's first frame and before its keyframe is a sample too: the observation of that
+frame, the step's keyframe as the target, no target views (the field's views exist at rest
+frames only). Their ids add the frame: '<bag>-<step>-f<frame>'.
 """
 
 from __future__ import annotations
@@ -98,9 +103,18 @@ def extract_bag(path: Path, name: str, config, teacher: Teacher,
     calibration = episode.calibration
     if calibration is None or policy not in calibration.cameras:
         raise ValueError(f'bag {path}: no {topics.CALIBRATION} entry for camera {policy!r}')
-    frames = [int(np.searchsorted(episode.stamps_ns, s.observe_after_ns, side='right'))
-              for s in demo.steps]
-    stamps = [int(episode.stamps_ns[f]) for f in frames]
+    first_frames = [int(np.searchsorted(episode.stamps_ns, s.observe_after_ns, side='right'))
+                    for s in demo.steps]
+    # (step, observation frame, demo-augmented?) of every sample, in frame order per step.
+    observations = []
+    for step, (first, demo_step) in enumerate(zip(first_frames, demo.steps)):
+        observations.append((step, first, False))
+        if config.demo_stride:
+            keyframe = int(np.searchsorted(episode.stamps_ns, demo_step.keyframe_ns))
+            observations += [(step, f, True)
+                             for f in range(first + config.demo_stride, keyframe,
+                                            config.demo_stride)]
+    stamps = [int(episode.stamps_ns[f]) for _, f, _ in observations]
     cameras = sorted(t[1:-len(_COLOR_SUFFIX)] for t in bag_topics(path)
                      if t.endswith(_COLOR_SUFFIX) and t != topics.color_topic(policy))
     images, descriptions, expert = _read_stamps(path, cameras, policy, set(stamps))
@@ -111,13 +125,14 @@ def extract_bag(path: Path, name: str, config, teacher: Teacher,
     pending: list[tuple[dict, dict]] = []
     views: list[TeacherView] = []
     skipped = 0
-    for step, (frame, stamp, demo_step) in enumerate(zip(frames, stamps, demo.steps)):
+    for (step, frame, augmented), stamp in zip(observations, stamps):
+        demo_step = demo.steps[step]
         at = images[stamp]
         rgb = messages.image_array(at[topics.color_topic(policy)])
         cloud = deproject_depth(_depth_metres(at[topics.depth_topic(policy)]), front.intrinsics,
                                 front.camera_to_base, colors=rgb)
         available = []
-        for cam in cameras:
+        for cam in cameras if not augmented else ():
             if topics.color_topic(cam) not in at or topics.color_info_topic(cam) not in at \
                     or cam not in calibration.cameras:
                 continue
@@ -135,7 +150,8 @@ def extract_bag(path: Path, name: str, config, teacher: Teacher,
                                      messages.image_array(seg) if seg is not None else None,
                                      descriptions or None, demo.instruction))
         entry = {
-            'id': f'{name}-{step:03d}', 'bag': name, 'step': step, 'frame': frame,
+            'id': f'{name}-{step:03d}' + (f'-f{frame:04d}' if augmented else ''),
+            'bag': name, 'step': step, 'frame': frame, 'demo_augmented': augmented,
             'stamp_ns': stamp, 'episode_keyframes': len(demo.steps),
             'instruction': demo.instruction,
             'gripper_open': bool(episode.gripper_open[frame]),
