@@ -29,7 +29,8 @@ from gnfactor_ros.ros import qos
 from gnfactor_ros.suite.bag_play import BagPlayConfig, plan_playback
 from gnfactor_ros.suite.bag_player import parse_status, Player
 from gnfactor_ros.suite.health import Health
-from gnfactor_ros.suite.monitor import demo_episode, ReplayScorer
+from gnfactor_ros.data.demo_steps import demo_episode
+from gnfactor_ros.suite.monitor import ReplayScorer
 from gnfactor_ros.suite.params import load_node_config
 from gnfactor_ros.suite.protocol import BAG_PLAY_STATUS
 from gnfactor_ros.training.cache import build_dataset, DatasetConfig

@@ -12,7 +12,7 @@ from gnfactor_ros.core.camera import CameraIntrinsics
 from gnfactor_ros.data import messages, topics
 from gnfactor_ros.data.bag_reader import read_messages
 from gnfactor_ros.data.calibration import Calibration
-from gnfactor_ros.data.load_bag import write_camera_load_bag
+from gnfactor_ros.sim.camera_load_bag import write_camera_load_bag
 from gnfactor_ros.suite.bag_play import (BagPlayConfig, bag_info, bag_sequence, HEADER_TYPES,
                                          parse_remaps, plan_playback, PlaySchedule,
                                          resolve_bag, restamp_cdr, select_topics)

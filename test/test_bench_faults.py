@@ -6,7 +6,7 @@ import time
 import pytest
 
 from gnfactor_ros.bench import faults
-from gnfactor_ros.bench.faults import fault, Fault, FaultEnv
+from gnfactor_ros.bench.fault_case import fault, Fault, FaultEnv
 from gnfactor_ros.cli.main import main
 
 # Cheap ones: the validators, node start-up refusals, a CLI refusal, and two cases on the

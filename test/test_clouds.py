@@ -13,7 +13,7 @@ from gnfactor_ros.data import clouds, messages, topics
 from gnfactor_ros.data.bag_reader import read_messages
 from gnfactor_ros.data.calibration import Calibration
 from gnfactor_ros.model.config import load_config
-from gnfactor_ros.suite.rejection import Rejected
+from gnfactor_ros.core.rejection import Rejected
 
 BAG = Path(__file__).resolve().parents[1] / 'bags' / 'push_button_v00_s0000'
 

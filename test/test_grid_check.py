@@ -1,4 +1,4 @@
-"""suite.grid_check: the policy never acts on a NaN, absurd or empty voxel grid.
+"""core.grid_check: the policy never acts on a NaN, absurd or empty voxel grid.
 
 The dense tensor check (check_grid) and the message path (data.clouds.cloud_to_grid): every
 garbage case is Rejected with its own cause and a message naming the bad value.
@@ -15,8 +15,8 @@ from gnfactor_ros.core.scene import SceneConfig
 from gnfactor_ros.core.synthetic_scene import render_tabletop
 from gnfactor_ros.core.voxelizer import Voxelizer
 from gnfactor_ros.data import clouds
-from gnfactor_ros.suite.grid_check import channel_names, check_grid
-from gnfactor_ros.suite.rejection import Rejected
+from gnfactor_ros.core.grid_check import channel_names, check_grid
+from gnfactor_ros.core.rejection import Rejected
 
 # A small scene of its own (not a model config another change may move): 24^3 voxels.
 SCENE = SceneConfig(voxel_size=24, bounds_min=(0.1, -0.3, -0.05), bounds_max=(0.7, 0.3, 0.55))

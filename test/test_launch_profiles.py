@@ -8,7 +8,8 @@ from gnfactor_ros.launch.profiles import load_profile, PROFILES
 from gnfactor_ros.launch.summary import format_summary
 from gnfactor_ros.model.config import load_config
 from gnfactor_ros.paths import share_dir
-from gnfactor_ros.suite.monitor import demo_episode, ReplayScorer, RunBook
+from gnfactor_ros.data.demo_steps import demo_episode
+from gnfactor_ros.suite.monitor import ReplayScorer, RunBook
 from gnfactor_ros.suite.params import node_defaults
 from gnfactor_ros.suite.protocol import KeyframeCommand
 

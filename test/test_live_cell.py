@@ -15,7 +15,7 @@ from gnfactor_ros.sim.recorder import EPOCH_NS, EpisodeRecorder
 from gnfactor_ros.sim.tasks.base import keyframe, top_down
 from gnfactor_ros.suite.episodes import EpisodeSpec, SceneEpisodes
 from gnfactor_ros.suite.protocol import MotionStatus, STEP_REQUEST, StepRequest
-from gnfactor_ros.suite.rejection import Rejected
+from gnfactor_ros.core.rejection import Rejected
 
 MS = 1_000_000
 TARGET = keyframe(np.array([0.35, 0.1, 0.15]), top_down(0.3), True, False)

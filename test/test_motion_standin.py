@@ -7,7 +7,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from gnfactor_ros.bench.suite import BenchSettings, CASES
+from gnfactor_ros.bench.suite import CASES
+from gnfactor_ros.bench.timing import BenchSettings
 from gnfactor_ros.motion.config import load_motion_config
 from gnfactor_ros.motion.plan import JointTrajectoryPlan, sample_plan, TrajectoryPoint
 from gnfactor_ros.motion.planner import LinearMotionPlanner

@@ -21,7 +21,7 @@ from gnfactor_ros.suite.params import load_node_config
 from gnfactor_ros.suite.policy_runner import (build_policy, PolicyConfig, PolicyRunner,
                                               PolicyStartupError)
 from gnfactor_ros.suite.protocol import KeyframeCommand, StepRequest
-from gnfactor_ros.suite.rejection import Rejected
+from gnfactor_ros.core.rejection import Rejected
 from gnfactor_ros.teachers import build_language_encoder, LanguageEncoderConfig
 
 CPU = load_config('cpu')

@@ -202,7 +202,7 @@ def test_every_shipped_bag_is_a_successful_demo_with_discoverable_keyframes():
 def test_every_demo_step_of_the_shipped_bags_has_extra_views_at_its_observation_frame():
     """The field is supervised at the training samples' frames: each must have the views."""
     from gnfactor_ros.paths import share_dir
-    from gnfactor_ros.suite.monitor import demo_episode
+    from gnfactor_ros.data.demo_steps import demo_episode
     missing = []
     for bag in sorted(p for p in share_dir('bags').iterdir() if p.is_dir()):
         extra = {messages.stamp_ns(m.msg) for m in read_messages(

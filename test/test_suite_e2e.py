@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 from gnfactor_ros.data import messages, topics
-from gnfactor_ros.data.load_bag import write_camera_load_bag
+from gnfactor_ros.sim.camera_load_bag import write_camera_load_bag
 from gnfactor_ros.ros import qos
 from gnfactor_ros.suite import protocol
 from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, diagnostic_values

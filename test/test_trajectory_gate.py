@@ -11,7 +11,7 @@ from gnfactor_ros.motion.planner import LinearMotionPlanner
 from gnfactor_ros.motion.trajectory_gate import TrajectoryGate
 from gnfactor_ros.sim.live import StandInArm, XArm7SimConfig
 from gnfactor_ros.suite.params import load_node_config
-from gnfactor_ros.suite.rejection import Rejected
+from gnfactor_ros.core.rejection import Rejected
 
 MS = 1_000_000
 T0 = 1_700_000_000 * 1_000_000_000           # a node clock in ns (ROS time)

@@ -7,7 +7,7 @@ from gnfactor_ros.data import messages, topics
 from gnfactor_ros.data import trajectory_messages as tm
 from gnfactor_ros.motion.config import load_motion_config
 from gnfactor_ros.motion.planner import LinearMotionPlanner
-from gnfactor_ros.suite.rejection import Rejected
+from gnfactor_ros.core.rejection import Rejected
 
 
 @pytest.fixture(scope='module')

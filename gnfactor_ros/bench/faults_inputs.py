@@ -15,7 +15,7 @@ from typing import Callable
 import numpy as np
 import yaml
 
-from gnfactor_ros.bench.faults import fault, FaultEnv
+from gnfactor_ros.bench.fault_case import fault, FaultEnv
 from gnfactor_ros.paths import share_dir
 
 MS = 1_000_000
@@ -31,7 +31,7 @@ def short_bag() -> Path:
 def _policy_input(msg: object, scene: object) -> object:
     """What the policy runner does with a grid message before the model (policy_runner.py)."""
     from gnfactor_ros.data.clouds import cloud_to_grid
-    from gnfactor_ros.suite.grid_check import check_grid
+    from gnfactor_ros.core.grid_check import check_grid
     grid = cloud_to_grid(msg, scene)                                      # (10, N, N, N)
     check_grid(grid, scene)
     return grid
@@ -61,8 +61,8 @@ def garbage_grids(env: FaultEnv) -> tuple[str, bool]:
     from gnfactor_ros.core.synthetic_scene import render_tabletop
     from gnfactor_ros.core.voxelizer import Voxelizer
     from gnfactor_ros.data.clouds import grid_to_cloud
-    from gnfactor_ros.suite.grid_check import check_grid
-    from gnfactor_ros.suite.rejection import Rejected
+    from gnfactor_ros.core.grid_check import check_grid
+    from gnfactor_ros.core.rejection import Rejected
     # A small scene of its own (24^3 voxels): the check does not depend on the model config.
     scene = SceneConfig(voxel_size=24, bounds_min=(0.1, -0.3, -0.05),
                         bounds_max=(0.7, 0.3, 0.55))
@@ -114,7 +114,7 @@ def stop_wins(env: FaultEnv) -> tuple[str, bool]:
     from gnfactor_ros.data import topics
     from gnfactor_ros.data import trajectory_messages as tm
     from gnfactor_ros.sim.live import StandInArm
-    from gnfactor_ros.suite.rejection import Rejected
+    from gnfactor_ros.core.rejection import Rejected
     planner = _planner()
     home = planner.model.home
     start = planner.model.fk(home)

@@ -18,7 +18,7 @@ from typing import Callable
 import numpy as np
 import yaml
 
-from gnfactor_ros.bench.faults import fault, FaultCase, FaultEnv
+from gnfactor_ros.bench.fault_case import fault, FaultCase, FaultEnv
 from gnfactor_ros.data import messages, topics
 from gnfactor_ros.data import trajectory_messages as tm
 from gnfactor_ros.launch.process import NodeProcess

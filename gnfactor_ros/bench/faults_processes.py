@@ -25,7 +25,7 @@ from pathlib import Path
 
 import yaml
 
-from gnfactor_ros.bench.faults import fault, FaultEnv
+from gnfactor_ros.bench.fault_case import fault, FaultEnv
 from gnfactor_ros.bench.faults_inputs import folder_with_bad_bags, short_bag
 from gnfactor_ros.launch.process import die_with_parent, node_command, ros_environment
 

@@ -12,19 +12,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 from ruckig import InputParameter, Ruckig, Trajectory
 
-from gnfactor_ros.bench.timing import measure, Row, Timing
+from gnfactor_ros.bench.timing import BenchSettings, measure, Row, Timing
 from gnfactor_ros.motion.config import load_motion_config, MotionConfig
 from gnfactor_ros.motion.planner import LinearMotionPlanner
 from gnfactor_ros.motion.robot import Pose
-
-if TYPE_CHECKING:                    # suite.py imports this module: no import cycle at run time
-    from gnfactor_ros.bench.suite import BenchSettings
 
 
 def _per_item(timing: Timing, count: int) -> Timing:

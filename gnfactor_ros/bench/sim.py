@@ -16,10 +16,9 @@ import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from gnfactor_ros.bench.timing import measure, Row
+from gnfactor_ros.bench.timing import BenchSettings, measure, Row
 
-if TYPE_CHECKING:                    # suite.py imports this module: no import cycle at run time
-    from gnfactor_ros.bench.suite import BenchSettings
+if TYPE_CHECKING:                    # the cell (MuJoCo) loads only when the bench runs
     from gnfactor_ros.sim.cell import SimCell
 
 TASK = 'push_button'

@@ -11,14 +11,13 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-from dataclasses import dataclass
 
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from gnfactor_ros.bench.motion import bench_motion
 from gnfactor_ros.bench.sim import bench_sim
-from gnfactor_ros.bench.timing import measure, Row, Timing
+from gnfactor_ros.bench.timing import BenchSettings, measure, Row, Timing
 from gnfactor_ros.core.camera import CameraIntrinsics, deproject_depth
 from gnfactor_ros.core.synthetic_scene import render_tabletop
 from gnfactor_ros.core.voxelizer import Voxelizer
@@ -31,17 +30,6 @@ from gnfactor_ros.model.policy import GNFactorPolicy, inference_autocast
 
 LOG = logging.getLogger(__name__)
 CAMERA_HZ = 30.0
-
-
-@dataclass(frozen=True)
-class BenchSettings:
-    """How much to run. `quick` shrinks everything to check the suite works (tests, CI)."""
-
-    configs: tuple[str, ...] = ('paper', 'cpu')
-    repeats: int = 5
-    slow_repeats: int = 3              # paper-config training steps and the plain reference
-    quick: bool = False
-    device: str = 'cpu'
 
 
 def bench_voxelizer(settings: BenchSettings) -> list[Row]:

@@ -15,6 +15,17 @@ import torch
 
 
 @dataclass(frozen=True)
+class BenchSettings:
+    """How much to run. `quick` shrinks everything to check the suite works (tests, CI)."""
+
+    configs: tuple[str, ...] = ('paper', 'cpu')
+    repeats: int = 5
+    slow_repeats: int = 3              # paper-config training steps and the plain reference
+    quick: bool = False
+    device: str = 'cpu'
+
+
+@dataclass(frozen=True)
 class Timing:
     median_s: float
     min_s: float

@@ -12,7 +12,8 @@ import torch
 
 from gnfactor_ros.bench import faults
 from gnfactor_ros.bench.learning import LearningBenchConfig, POLICIES, run_learning_bench, ship
-from gnfactor_ros.bench.suite import BenchSettings, CASES, run_suite
+from gnfactor_ros.bench.suite import CASES, run_suite
+from gnfactor_ros.bench.timing import BenchSettings
 from gnfactor_ros.bench.timing import markdown_table
 
 HELP = ('benchmark voxelizer, attention, policy forward, training step, the node suite '

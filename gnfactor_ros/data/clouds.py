@@ -12,7 +12,7 @@ Two layouts, both little endian, height 1, is_dense (only finite points are writ
 The grid message does not carry N or the bounds: the reader's scene must be the writer's, and
 `cloud_to_grid` checks that every mean point lies in the voxel i, j, k it claims (else
 Rejected 'grid_mismatch': the voxelizer and the policy use different scene configs). Before
-that, garbage is refused as garbage (suite.grid_check.check_voxels): NaN/inf
+that, garbage is refused as garbage (core.grid_check.check_voxels): NaN/inf
 ('grid_not_finite'), a colour outside [-1, 1] ('grid_out_of_range'), a point far outside the
 scene ('grid_out_of_bounds').
 """
@@ -24,8 +24,8 @@ import torch
 
 from gnfactor_ros.core.scene import SceneConfig
 from gnfactor_ros.data.messages import header, TYPESTORE
-from gnfactor_ros.suite.grid_check import check_voxels
-from gnfactor_ros.suite.rejection import Rejected
+from gnfactor_ros.core.grid_check import check_voxels
+from gnfactor_ros.core.rejection import Rejected
 
 POINT_CLOUD2 = 'sensor_msgs/msg/PointCloud2'
 _FIELD = TYPESTORE.types['sensor_msgs/msg/PointField']
@@ -159,7 +159,7 @@ def cloud_to_grid(msg: object, scene: SceneConfig, *,
     """The dense (10, N, N, N) grid of a grid cloud, equal to the voxelizer's output.
 
     Raises Rejected 'grid_mismatch' when the cloud's voxels do not fit `scene`, and the
-    causes of suite.grid_check.check_voxels for garbage values.
+    causes of core.grid_check.check_voxels for garbage values.
     """
     cols = _field_columns(msg, {**{c: ('f4',) for c in 'xyzrgb'},
                                 **{c: ('u2',) for c in 'ijk'}})

@@ -21,7 +21,7 @@ import numpy as np
 
 from gnfactor_ros.data import messages, topics
 from gnfactor_ros.motion.plan import GripperCommand, JointTrajectoryPlan, TrajectoryPoint
-from gnfactor_ros.suite.rejection import Rejected
+from gnfactor_ros.core.rejection import Rejected
 
 JOINT_TRAJECTORY = 'trajectory_msgs/msg/JointTrajectory'
 FLOAT64 = 'std_msgs/msg/Float64'

@@ -14,6 +14,7 @@ from typing import Any
 import torch
 
 from gnfactor_ros.model.config import config_from_dict, GNFactorConfig
+from gnfactor_ros.core.atomic import atomic_write
 from gnfactor_ros.model.policy import GNFactorPolicy
 from gnfactor_ros.paths import resolve_package_path
 
@@ -49,10 +50,7 @@ def save_checkpoint(path: str | Path, policy: GNFactorPolicy, *, step: int,
         'optimizer': optimizer.state_dict() if optimizer is not None else None,
         'extra': extra or {},
     }
-    partial = path.with_suffix(path.suffix + '.partial')
-    torch.save(payload, partial)
-    partial.replace(path)
-    return path
+    return atomic_write(path, lambda f: torch.save(payload, f))
 
 
 def read_checkpoint(path: str | Path) -> dict[str, Any]:
@@ -127,9 +125,4 @@ def export_checkpoint(source: str | Path, target: str | Path) -> Path:
     payload['extra'] = {k: v for k, v in payload['extra'].items()
                         if k not in TRAINING_ONLY_EXTRA}
     payload['extra']['exported_from'] = str(source)
-    target = Path(target)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    partial = target.with_suffix(target.suffix + '.partial')
-    torch.save(payload, partial)
-    partial.replace(target)
-    return target
+    return atomic_write(target, lambda f: torch.save(payload, f))

@@ -14,6 +14,8 @@ from pathlib import Path
 import yaml
 
 from gnfactor_ros.core.action_coding import ActionCoder
+from gnfactor_ros.core.atomic import atomic_write_text
+from gnfactor_ros.data.demo_steps import demo_episode
 from gnfactor_ros.data import messages, topics
 from gnfactor_ros.data.bag_check import BadBag, refuse_if_none_readable
 from gnfactor_ros.model.config import load_config
@@ -22,8 +24,7 @@ from gnfactor_ros.ros.node import run_node, StartupError, SuiteNode
 from gnfactor_ros.suite import protocol
 from gnfactor_ros.suite.bag_play import bag_sequence, resolve_bag
 from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, diagnostic_values
-from gnfactor_ros.suite.monitor import (demo_episode, ReplayScorer, RunBook,
-                                        SuiteMonitorConfig)
+from gnfactor_ros.suite.monitor import ReplayScorer, RunBook, SuiteMonitorConfig
 
 
 class SuiteMonitor(SuiteNode):
@@ -101,11 +102,9 @@ class SuiteMonitor(SuiteNode):
                 self.request_exit(0)
 
     def write_summary(self) -> None:
-        path = Path(self.config.summary_path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        text = yaml.safe_dump(self.book.summary(self.scorer), sort_keys=False)
-        path.with_suffix('.tmp').write_text(text)
-        path.with_suffix('.tmp').replace(path)          # readers never see half a file
+        # Atomic: the launcher reads it as the node exits and never sees half a file.
+        atomic_write_text(self.config.summary_path,
+                          yaml.safe_dump(self.book.summary(self.scorer), sort_keys=False))
 
     def destroy_node(self) -> None:
         self.write_summary()

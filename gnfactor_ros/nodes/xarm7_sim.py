@@ -30,7 +30,7 @@ from gnfactor_ros.sim.live import LiveCell, MAX_ADVANCE_S, StandInArm, XArm7SimC
 from gnfactor_ros.suite.episodes import episode_plan, SceneEpisodes
 from gnfactor_ros.suite.protocol import (GRIPPER_COMMAND, MOTION_STATUS, MotionStatus,
                                          STEP_REQUEST, TRAJECTORY)
-from gnfactor_ros.suite.rejection import Rejected
+from gnfactor_ros.core.rejection import Rejected
 
 
 class XArm7SimNode(SuiteNode):

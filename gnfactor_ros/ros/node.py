@@ -35,7 +35,7 @@ from gnfactor_ros.suite.estop import APPLY, COPY, EstopFilter, EstopSample
 from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, Health
 from gnfactor_ros.suite.params import build_config, description, field_types, node_defaults
 from gnfactor_ros.suite.protocol import DIAGNOSTICS, EMERGENCY_STOP
-from gnfactor_ros.suite.rejection import Rejected
+from gnfactor_ros.core.rejection import Rejected
 from gnfactor_ros.suite.waiting import InputWatch
 
 C = TypeVar('C')

@@ -36,7 +36,7 @@ from gnfactor_ros.ros.probe import Probe
 from gnfactor_ros.suite import protocol
 from gnfactor_ros.suite.camera_ingest import CameraIngest, CameraIngestConfig
 from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, diagnostic_values
-from gnfactor_ros.suite.monitor import demo_episode
+from gnfactor_ros.data.demo_steps import demo_episode
 from gnfactor_ros.suite.params import load_node_config
 from gnfactor_ros.suite.policy_runner import PolicyConfig, PolicyRunner
 from gnfactor_ros.suite.voxelizer_node import VoxelizerConfig, VoxelizerStage

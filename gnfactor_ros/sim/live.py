@@ -49,7 +49,7 @@ from gnfactor_ros.motion.trajectory_gate import TrajectoryGate
 from gnfactor_ros.sim import recorder
 from gnfactor_ros.sim.physics import CellPhysics
 from gnfactor_ros.suite.params import param
-from gnfactor_ros.suite.rejection import Rejected
+from gnfactor_ros.core.rejection import Rejected
 
 Messages = recorder.Messages
 SCENES = ('', 'cell')

@@ -36,7 +36,7 @@ from gnfactor_ros.data import trajectory_messages as tm
 from gnfactor_ros.motion.plan import JointTrajectoryPlan
 from gnfactor_ros.suite.params import param
 from gnfactor_ros.suite.protocol import KEYFRAME_FIELDS, KeyframeCommand, MotionStatus
-from gnfactor_ros.suite.rejection import Rejected
+from gnfactor_ros.core.rejection import Rejected
 
 PHASES = ('idle', 'moving', 'gripping')
 

@@ -13,7 +13,7 @@ grids since the instruction. Refusals (Rejected): empty_instruction, unknown_ins
 among the checkpoint's training instructions, extra['instructions'], unless
 accept_unknown_instructions), no_instruction,
 no_gripper_state, bad_gripper_state, grid_mismatch (a grid made for other bounds), and the
-policy never acts on garbage (suite.grid_check): grid_not_finite, grid_out_of_range,
+policy never acts on garbage (core.grid_check): grid_not_finite, grid_out_of_range,
 grid_out_of_bounds, empty_grid. A refused grid is dropped (a pending request waits for the
 next one); no keyframe comes of it.
 """
@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import torch
 
+from gnfactor_ros.core.device import resolve_device
 from gnfactor_ros.data import messages, topics
 from gnfactor_ros.data.clouds import cloud_to_grid
 from gnfactor_ros.model.batch import PolicyObservation
@@ -35,18 +36,17 @@ from gnfactor_ros.model.checkpoint import CheckpointError, load_checkpoint, read
 from gnfactor_ros.paths import resolve_package_path
 from gnfactor_ros.model.config import GNFactorConfig, load_config
 from gnfactor_ros.model.policy import GNFactorPolicy, PRECISIONS, PredictedKeyframe
-from gnfactor_ros.suite.grid_check import check_grid
+from gnfactor_ros.core.grid_check import check_grid
 from gnfactor_ros.suite.health import Health
 from gnfactor_ros.suite.params import param
 from gnfactor_ros.suite.protocol import KeyframeCommand, StepRequest
 from gnfactor_ros.suite.qmap import qmap_markers
-from gnfactor_ros.suite.rejection import Rejected
-from gnfactor_ros.suite.voxelizer_node import resolve_device
-from gnfactor_ros.teachers import build_language_encoder, LanguageEncoder, LanguageEncoderConfig
+from gnfactor_ros.core.rejection import Rejected
+from gnfactor_ros.teachers import (build_language_encoder, language_backend_for_width,
+                                   LanguageEncoder, LanguageEncoderConfig)
 
 LOG = logging.getLogger(__name__)
 TRIGGERS = ('step_request', 'every_frame')
-LANGUAGE_BY_DIM = {384: 'minilm', 512: 'clip'}     # perceiver.lang_dim -> encoder backend
 
 
 @dataclass(frozen=True)
@@ -181,11 +181,8 @@ class PolicyRunner:
     def _language_encoder(self, encoder: LanguageEncoder | None) -> LanguageEncoder:
         p = self.model.perceiver
         if encoder is None:
-            if p.lang_dim not in LANGUAGE_BY_DIM:
-                raise ValueError(f'perceiver.lang_dim={p.lang_dim}: no language encoder gives '
-                                 f'that width (known: {LANGUAGE_BY_DIM})')
             encoder = build_language_encoder(LanguageEncoderConfig(
-                backend=LANGUAGE_BY_DIM[p.lang_dim], model=self.config.language_model,
+                backend=language_backend_for_width(p.lang_dim), model=self.config.language_model,
                 max_tokens=p.lang_tokens, device=str(self.device)))
         if encoder.dim != p.lang_dim or encoder.max_tokens != p.lang_tokens:
             raise ValueError(f'language encoder {encoder.model_name!r} gives {encoder.max_tokens}'

@@ -11,8 +11,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-import torch
-
+from gnfactor_ros.core.device import resolve_device
 from gnfactor_ros.core.scene import SceneConfig
 from gnfactor_ros.core.voxelizer import Voxelizer
 from gnfactor_ros.data import messages
@@ -20,7 +19,7 @@ from gnfactor_ros.data.clouds import cloud_to_points, grid_to_cloud
 from gnfactor_ros.model.config import load_config
 from gnfactor_ros.suite.health import Health
 from gnfactor_ros.suite.params import param
-from gnfactor_ros.suite.rejection import Rejected
+from gnfactor_ros.core.rejection import Rejected
 
 
 @dataclass(frozen=True)
@@ -34,13 +33,6 @@ class VoxelizerConfig:
             raise ValueError(f"device={self.device!r}: expected 'cpu' or 'cuda[:n]'")
         if not self.process_period_s > 0:
             raise ValueError(f'process_period_s={self.process_period_s}: expected > 0')
-
-
-def resolve_device(device: str) -> torch.device:
-    """The torch device, or ValueError when CUDA is asked for but absent."""
-    if device.startswith('cuda') and not torch.cuda.is_available():
-        raise ValueError(f'device={device!r}: CUDA is not available here (use cpu)')
-    return torch.device(device)
 
 
 class VoxelizerStage:

@@ -14,7 +14,8 @@ from gnfactor_ros.teachers.cache import EmbeddingCache, FeatureCache
 from gnfactor_ros.teachers.config import (
     LanguageEncoderConfig, TeacherConfig, language_config_from_dict, teacher_config_from_dict)
 from gnfactor_ros.teachers.language import (
-    LanguageEmbedding, LanguageEncoder, build_language_encoder, language_identity)
+    LanguageEmbedding, LanguageEncoder, build_language_encoder, language_backend_for_width,
+    language_identity)
 from gnfactor_ros.teachers.loading import MissingModelError, ModelSource, resolve_source
 from gnfactor_ros.teachers.precompute import (
     PrecomputeReport, TeacherView, cached_features, feature_cache, open_feature_cache,
@@ -29,7 +30,8 @@ __all__ = [
     'EmbeddingCache', 'FeatureCache', 'FeatureMap', 'LanguageEmbedding', 'LanguageEncoder',
     'LanguageEncoderConfig', 'MissingModelError', 'ModelSource', 'PrecomputeReport', 'ResizePlan',
     'Teacher', 'TeacherConfig', 'TeacherIdentity', 'TeacherView', 'build_language_encoder',
-    'build_teacher', 'cached_features', 'describe_teacher', 'feature_cache', 'language_backends',
+    'build_teacher', 'cached_features', 'describe_teacher', 'feature_cache',
+    'language_backend_for_width', 'language_backends',
     'language_config_from_dict', 'language_identity', 'open_feature_cache', 'plan_resize',
     'precompute_features', 'register_language_backend', 'register_teacher_backend',
     'resolve_source', 'teacher_backends', 'teacher_config_from_dict',

@@ -19,14 +19,13 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import re
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from gnfactor_ros.core.atomic import atomic_write
 from gnfactor_ros.teachers.teacher import FeatureMap, TeacherIdentity
 
 _SAFE = re.compile(r'[^A-Za-z0-9._-]+')
@@ -47,19 +46,8 @@ def _open_directory(root: str | Path, identity: str) -> Path:
                              f'{identity!r}; expected one identity per directory')
     else:
         directory.mkdir(parents=True, exist_ok=True)
-        _atomic_write(manifest, lambda f: f.write(json.dumps({'identity': identity}).encode()))
+        atomic_write(manifest, lambda f: f.write(json.dumps({'identity': identity}).encode()))
     return directory
-
-
-def _atomic_write(path: Path, write) -> None:
-    handle, tmp = tempfile.mkstemp(dir=path.parent, prefix='.tmp-', suffix=path.suffix)
-    try:
-        with os.fdopen(handle, 'wb') as f:
-            write(f)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 class EmbeddingCache:
@@ -90,7 +78,7 @@ class EmbeddingCache:
                   'tokens': tokens.detach().cpu().float().numpy(),
                   'mask': mask.detach().cpu().numpy().astype(bool),
                   'pooled': pooled.detach().cpu().float().numpy()}
-        _atomic_write(self._path(instruction), lambda f: np.savez(f, **arrays))
+        atomic_write(self._path(instruction), lambda f: np.savez(f, **arrays))
 
 
 def _palette(features: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
@@ -160,5 +148,5 @@ class FeatureCache:
         else:
             arrays['index'], arrays['palette'] = compact
         path = self.path(view_id, instruction)
-        _atomic_write(path, lambda f: np.savez(f, **arrays))
+        atomic_write(path, lambda f: np.savez(f, **arrays))
         return path.stat().st_size

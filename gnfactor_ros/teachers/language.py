@@ -17,8 +17,8 @@ import torch
 
 from gnfactor_ros.teachers.cache import EmbeddingCache
 from gnfactor_ros.teachers.config import LanguageEncoderConfig
-from gnfactor_ros.teachers.loading import (load_pretrained, ModelSource, resolve_device,
-                                           resolve_source)
+from gnfactor_ros.core.device import resolve_device
+from gnfactor_ros.teachers.loading import load_pretrained, ModelSource, resolve_source
 from gnfactor_ros.teachers.registry import language_class
 
 LOG = logging.getLogger(__name__)
@@ -163,6 +163,19 @@ class LanguageEncoder:
 def language_identity(config: LanguageEncoderConfig) -> str:
     """Backend + model identity + settings of an encoder config (loads no model)."""
     return language_class(config.backend).identity_for(config)
+
+
+# Token width -> the encoder that produces it: a model's perceiver.lang_dim picks its encoder
+# (REFERENCE 1 and 5: MiniLM for the cpu config, CLIP for the paper's).
+BACKEND_BY_WIDTH = {384: 'minilm', 512: 'clip'}
+
+
+def language_backend_for_width(dim: int) -> str:
+    """The language backend whose tokens are dim wide, or ValueError naming dim."""
+    if dim not in BACKEND_BY_WIDTH:
+        raise ValueError(f'perceiver.lang_dim={dim}: no language encoder gives that width '
+                         f'(expected one of {sorted(BACKEND_BY_WIDTH)})')
+    return BACKEND_BY_WIDTH[dim]
 
 
 def build_language_encoder(config: LanguageEncoderConfig) -> LanguageEncoder:

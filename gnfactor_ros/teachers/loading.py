@@ -128,13 +128,6 @@ def load_pretrained(loader: Callable[..., T], source: ModelSource, *, subfolder:
         raise MissingModelError(missing_message(source, f'{detail}{where}')) from None
 
 
-def resolve_device(name: str) -> torch.device:
-    """'auto' -> the first CUDA device when there is one, else the CPU; otherwise torch.device."""
-    if name == 'auto':
-        return torch.device('cuda' if torch.cuda.is_available() else 'cpu')
-    return torch.device(name)
-
-
 def torch_dtype(name: str) -> torch.dtype:
     """'float32' / 'float16' / 'bfloat16' -> the torch dtype."""
     return {'float32': torch.float32, 'float16': torch.float16, 'bfloat16': torch.bfloat16}[name]

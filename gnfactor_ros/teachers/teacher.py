@@ -20,7 +20,8 @@ import torch
 import torch.nn.functional as F
 
 from gnfactor_ros.teachers.config import TeacherConfig
-from gnfactor_ros.teachers.loading import ModelSource, resolve_device, resolve_source, torch_dtype
+from gnfactor_ros.core.device import resolve_device
+from gnfactor_ros.teachers.loading import ModelSource, resolve_source, torch_dtype
 from gnfactor_ros.teachers.registry import teacher_class
 
 LOG = logging.getLogger(__name__)

@@ -25,15 +25,14 @@ import dataclasses
 import hashlib
 import json
 import logging
-import os
 import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
+from gnfactor_ros.core.atomic import atomic_write
 from gnfactor_ros.core.scene import ConfigError, require
 from gnfactor_ros.data.bag_check import find_bags, split_bad
 from gnfactor_ros.model.config import load_config
@@ -148,17 +147,6 @@ def manifest_hash_of(bags: list[dict], config: DatasetConfig) -> str:
     identity = {'format': FORMAT_VERSION, 'settings': config.identity(),
                 'bags': [{'name': b['name'], 'hash': b['hash']} for b in bags]}
     return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()
-
-
-def _atomic_write(path: Path, write) -> None:
-    handle, tmp = tempfile.mkstemp(dir=path.parent, prefix='.tmp-', suffix=path.suffix)
-    try:
-        with os.fdopen(handle, 'wb') as f:
-            write(f)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 class DatasetCache:
@@ -280,14 +268,14 @@ def build_dataset(bags: list[Path] | Path, cache_dir: Path, config: DatasetConfi
         for entry, arrays in extract_bag(path, fingerprint['name'], config, teacher,
                                          directory / 'features'):
             out = directory / 'samples' / f'{entry["id"]}.npz'
-            _atomic_write(out, lambda f: np.savez_compressed(f, **arrays))
+            atomic_write(out, lambda f: np.savez_compressed(f, **arrays))
             entries.append(entry)
         bar.set_postfix(samples=len(entries))
     manifest = {'format': FORMAT_VERSION, 'bag_hash_method': BAG_HASH_METHOD,
                 'bags': fingerprints, 'settings': dataclasses.asdict(config),
                 'samples': entries, 'manifest_hash': digest}
-    _atomic_write(directory / 'manifest.json',
-                  lambda f: f.write(json.dumps(manifest, indent=1).encode()))
+    atomic_write(directory / 'manifest.json',
+                 lambda f: f.write(json.dumps(manifest, indent=1).encode()))
     LOG.info('dataset cache %s: %d samples from %d bags (%s)', directory, len(entries),
              len(paths), digest[:12])
     return DatasetCache(directory, built=True)

@@ -26,7 +26,8 @@ from gnfactor_ros.core.voxelizer import Voxelizer
 from gnfactor_ros.model.batch import BatchKey, make_proprio
 from gnfactor_ros.model.config import GNFactorConfig
 from gnfactor_ros.model.rays import sample_ray_batch
-from gnfactor_ros.teachers import LanguageEncoder, LanguageEncoderConfig, build_language_encoder
+from gnfactor_ros.teachers import (LanguageEncoder, LanguageEncoderConfig, build_language_encoder,
+                                   language_backend_for_width)
 from gnfactor_ros.training.cache import DatasetCache, DatasetConfig, build_dataset
 from gnfactor_ros.training.sample import RawSample
 
@@ -35,17 +36,11 @@ __all__ = ['DatasetCache', 'DatasetConfig', 'TrainingDataset', 'build_dataset', 
 
 LOG = logging.getLogger(__name__)
 Augment = Callable[[RawSample, np.random.Generator], RawSample]
-# Token width -> the language encoder that produces it (REFERENCE 1 and 5).
-_LANGUAGE_BY_DIM = {384: 'minilm', 512: 'clip'}
 
 
 def language_backend_for(model: GNFactorConfig) -> str:
     """The language encoder backend whose token width matches the model's perceiver."""
-    dim = model.perceiver.lang_dim
-    if dim not in _LANGUAGE_BY_DIM:
-        raise ValueError(f'perceiver.lang_dim={dim}: no language encoder; expected one of '
-                         f'{sorted(_LANGUAGE_BY_DIM)} or pass language=')
-    return _LANGUAGE_BY_DIM[dim]
+    return language_backend_for_width(model.perceiver.lang_dim)
 
 
 class TrainingDataset(torch.utils.data.Dataset):

@@ -103,12 +103,9 @@ class ScriptedExpertPolicy:
 
 def language_encoder(dim: int, max_tokens: int):
     """The instruction encoder whose width matches perceiver.lang_dim (cached per process)."""
-    from gnfactor_ros.teachers import build_language_encoder, LanguageEncoderConfig
-    backends = {384: 'minilm', 512: 'clip'}
-    if dim not in backends:
-        raise ValueError(f'perceiver.lang_dim={dim}: no language encoder gives it (expected '
-                         f'one of {sorted(backends)})')
-    key = (backends[dim], max_tokens)
+    from gnfactor_ros.teachers import (build_language_encoder, language_backend_for_width,
+                                       LanguageEncoderConfig)
+    key = (language_backend_for_width(dim), max_tokens)
     if key not in _LANGUAGE:
         _LANGUAGE[key] = build_language_encoder(LanguageEncoderConfig(
             backend=key[0], max_tokens=max_tokens))
@@ -323,11 +320,12 @@ def offline_metrics(predictor, bags: Sequence[Path], *, coder: ActionCoder | Non
                     progress: bool = True) -> dict:
     """Keyframe-level scores of predictor.predict(KeyframeQuery) on demo bags.
 
-    The steps and the scoring are the replay monitor's (suite.monitor demo_episode and
-    ReplayScorer): translation error in cm, rotation as PerAct's 5-degree bins all equal,
-    gripper state. Returns ReplayScorer.summary() with a mean translation error added.
+    The steps and the scoring are the replay monitor's (data.demo_steps.demo_episode and
+    suite.monitor.ReplayScorer): translation error in cm, rotation as PerAct's 5-degree bins
+    all equal, gripper state. Returns ReplayScorer.summary() with a mean translation error added.
     """
-    from gnfactor_ros.suite.monitor import demo_episode, ReplayScorer
+    from gnfactor_ros.data.demo_steps import demo_episode
+    from gnfactor_ros.suite.monitor import ReplayScorer
     from gnfactor_ros.suite.protocol import KeyframeCommand
     if coder is None:
         config = getattr(predictor, 'config', None)

@@ -1,6 +1,6 @@
 """One demo bag -> its training samples (manifest entries + arrays), for training/cache.py.
 
-The keyframe steps are the replay scorer's (suite.monitor.demo_episode): step k observes the
+The keyframe steps are the replay scorer's (data.demo_steps.demo_episode): step k observes the
 front frame that starts it (frame 0, then keyframe k-1's frame) and predicts keyframe k's TCP
 pose and gripper. ignore_collision comes from the expert keyframes of /sim/episode when the bag
 has them (False otherwise). Target views are the other cameras' colour images stamped EXACTLY
@@ -26,7 +26,7 @@ import yaml
 from gnfactor_ros.core.camera import deproject_depth, depth_from_millimetres
 from gnfactor_ros.data import messages, topics
 from gnfactor_ros.data.bag_reader import bag_topics, load_episode, read_messages
-from gnfactor_ros.suite.monitor import demo_episode
+from gnfactor_ros.data.demo_steps import demo_episode
 from gnfactor_ros.teachers import Teacher, TeacherView, precompute_features
 
 LOG = logging.getLogger(__name__)

@@ -14,7 +14,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import random
-import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,6 +23,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from gnfactor_ros.core.atomic import atomic_copy
 from gnfactor_ros.model.checkpoint import read_checkpoint, save_checkpoint
 from gnfactor_ros.model.config import GNFactorConfig
 from gnfactor_ros.model.lamb import build_optimizer, learning_rate
@@ -299,8 +299,6 @@ def _save(policy: GNFactorPolicy, optimizer: torch.optim.Optimizer, config: Trai
     directory = config.out / 'checkpoints'
     path = save_checkpoint(directory / f'step_{step:06d}.pt', policy, step=step,
                            data_manifest_hash=manifest_hash, optimizer=optimizer, extra=extra)
-    partial = directory / 'last.pt.partial'
-    shutil.copyfile(path, partial)
-    partial.replace(directory / 'last.pt')
+    atomic_copy(path, directory / 'last.pt')
     logger.info('checkpoint %s (step %d)', path, step)
     return path

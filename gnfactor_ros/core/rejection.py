@@ -1,4 +1,5 @@
-"""Rejected: a bad input with a cause, raised by the suite's logic and counted by the node."""
+"""Rejected: a bad input with a cause, raised by pure logic (core, data, suite) and counted by
+the node that called it."""
 
 
 class Rejected(ValueError):

@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from gnfactor_ros.core.scene import SceneConfig
-from gnfactor_ros.suite.rejection import Rejected
+from gnfactor_ros.core.rejection import Rejected
 
 # Float32 rounding of a mean of values in [-1, 1] (the voxelizer's colours) and of index / N.
 COLOUR_TOLERANCE = 1e-5
