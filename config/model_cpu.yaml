@@ -74,6 +74,11 @@ loss:
   lambda_recon: 3.0
   lambda_feat: 1.0
   standardize_features: true    # teacher features standardized per channel (checkpoint stats)
+  # Gaussian labels (1 voxel, 1.5 rotation bins) instead of one-hot: a neighbour of the label is
+  # less wrong than a voxel across the scene. At step 500 (PerAct, 1 seed, 24 episodes) one-hot
+  # scored 0/24 closed loop, these 4/24.
+  translation_label_sigma: 1.0
+  rotation_label_sigma: 1.5
 optim:
   # AdamW, warmup + cosine: LAMB's lr * ||w|| steps leave the heads at their label floor in the
   # few thousand steps a CPU affords (the paper config keeps LAMB).
