@@ -192,6 +192,21 @@ def test_a_stall_of_the_executor_itself_is_not_blamed_on_the_arm(planner):
     assert loop.executor.tick(later + 0.02).status.reason == 'joint_states_stale'
 
 
+def test_the_stop_is_the_jtcs_hold_at_the_latest_joint_state(planner):
+    executor = MotionExecutor(load_node_config(ExecutorConfig, 'linear_motion_executor', {}),
+                              planner)
+    assert executor.stop_msg().points == []          # no joint state yet: the empty stop
+    for q in (planner.model.home, planner.model.home + 0.01):
+        # Reordered names, velocities: the hold is at the positions, in the arm's order, at rest.
+        executor.on_joint_state(messages.joint_state(
+            tuple(reversed(topics.ARM_JOINTS)), q[::-1].copy(), np.ones(7), 0), 1.0)
+        stop = executor.stop_msg()
+        # The hold's own shape (at rest, time_from_start 0) is test_trajectory_messages'.
+        assert tm.is_stop(stop) and messages.stamp_ns(stop) == 0 and len(stop.points) == 1
+        assert stop.joint_names == list(topics.ARM_JOINTS)
+        np.testing.assert_array_equal(tm.hold_positions(stop, topics.ARM_JOINTS), q)
+
+
 def test_an_emergency_stop_mid_motion_stops_at_once(planner):
     loop = Loop(planner)
     loop.keyframe(keyframe(planner))
@@ -199,6 +214,8 @@ def test_an_emergency_stop_mid_motion_stops_at_once(planner):
     out = loop.apply(loop.executor.on_emergency_stop(True, loop.t))
     assert out.stop and (out.status.state, out.status.reason) == ('stopped', 'emergency_stop')
     held = loop.arm.state(loop.t - loop.offset).positions
+    np.testing.assert_array_equal(loop.executor.stop_msg().points[0].positions,
+                                  loop.executor.q)            # the hold: the last state read
     loop.run(1.0, until_finished=False)
     assert loop.arm.state(loop.t - loop.offset).positions == held
     loop.executor.on_emergency_stop(False, loop.t)

@@ -277,6 +277,13 @@ def test_a_latched_stop_published_before_the_nodes_start_holds_them(tmp_path):
     assert codes == (0, 0), executor.output()[-2000:] + sim.output()[-2000:]
 
 
+def _is_hold(msg):
+    """The executor's stop: the JTC's hold, one point at rest, time_from_start 0, stamp 0."""
+    return (tm.is_stop(msg) and len(msg.points) == 1 and messages.stamp_ns(msg) == 0
+            and not np.any(msg.points[0].velocities) and not np.any(msg.points[0].accelerations)
+            and len(msg.points[0].positions) == 7)
+
+
 def test_stale_joint_states_stop_the_motion(rig):
     target = np.array([0.55, -0.2, 0.35])           # a long move (> 2 s): paused mid-way
     sent = len(rig.probe.messages(protocol.TRAJECTORY))
@@ -291,7 +298,7 @@ def test_stale_joint_states_stop_the_motion(rig):
         os.kill(rig.sim.pid, signal.SIGCONT)
     assert (status.state, status.reason) == ('stopped', 'joint_states_stale')
     assert 'the last was sent' in status.message, status      # the publisher paused
-    assert len(trajectories) == sent + 2 and tm.is_stop(trajectories[-1])
+    assert len(trajectories) == sent + 2 and _is_hold(trajectories[-1])
     assert rig.still_for(0.3)                      # the sim got the stop once it woke up
     position, _ = messages.pose_arrays(rig.probe.messages(topics.TCP_POSE)[-1])
     assert np.linalg.norm(position - target) > 0.01
@@ -310,6 +317,7 @@ def test_a_stand_in_stalled_mid_motion_does_not_run_the_old_trajectory_when_it_w
     # than what is left of the move; the executor stops; SIGCONT.
     target = _far_target(rig)
     halts = int((rig.diagnostics('xarm7_sim') or {}).get('stall_halts', 0))
+    holds = rig.sim.output().count('trajectory accepted: stop (hold)')
     step = rig.send(target)
     rig.wait(lambda: rig.statuses(step), 15, 'executing')
     rig.wait(lambda: np.abs(rig.joints()[-1][1] - rig.joints()[-30][1]).max() > 1e-3, 15,
@@ -324,7 +332,7 @@ def test_a_stand_in_stalled_mid_motion_does_not_run_the_old_trajectory_when_it_w
         woken_at = rig.probe.now_ns()
         os.kill(rig.sim.pid, signal.SIGCONT)
     assert (status.state, status.reason) == ('stopped', 'joint_states_stale'), status
-    assert tm.is_stop(trajectories[-1]) and messages.stamp_ns(trajectories[-1]) > 0
+    assert _is_hold(trajectories[-1])       # dated by its source timestamp (stamp 0)
     rig.wait(lambda: [t for t, _ in rig.joints() if t > woken_at], 15, 'states after waking')
     assert rig.still_for(0.5)
     before = [q for t, q in rig.joints() if t < stopped_at][-1]
@@ -337,6 +345,8 @@ def test_a_stand_in_stalled_mid_motion_does_not_run_the_old_trajectory_when_it_w
     rig.wait(lambda: int((rig.diagnostics('xarm7_sim') or {}).get('stall_halts', 0)) > halts,
              15, 'the stand-in to report its stall halt')
     assert 'the trajectory it was running is dropped' in rig.sim.output()
+    rig.wait(lambda: rig.sim.output().count('trajectory accepted: stop (hold)') > holds, 15,
+             'the stand-in to take the hold as a stop')
 
 
 def test_a_trajectory_queued_while_the_stand_in_was_stalled_is_refused_stale(rig):

@@ -18,6 +18,7 @@ from gnfactor_ros.core.voxelizer import Voxelizer
 from gnfactor_ros.model.batch import BatchKey, make_proprio
 from gnfactor_ros.model.config import load_config
 from gnfactor_ros.model.lamb import build_optimizer
+from gnfactor_ros.model.losses import circular_bin_targets, gaussian_voxel_targets
 from gnfactor_ros.model.policy import GNFactorPolicy
 from gnfactor_ros.model.rays import sample_ray_batch
 
@@ -64,6 +65,24 @@ def _real_batch(config):
     }
 
 
+def _label_entropy(config, batch) -> float:
+    """The lowest action loss there is: the entropy of the (Gaussian) label distributions,
+    0 for one-hot labels (loss.translation_label_sigma, rotation_label_sigma)."""
+    def entropy(p):
+        return float(-(p * p.clamp_min(1e-30).log()).sum(dim=1).mean())
+    n, loss = config.scene.voxel_size, config.loss
+    total = 0.0
+    if loss.translation_label_sigma > 0:
+        total += entropy(gaussian_voxel_targets(batch[BatchKey.TRANSLATION_INDEX], (n, n, n),
+                                                loss.translation_label_sigma))
+    if loss.rotation_label_sigma > 0:
+        total += sum(entropy(circular_bin_targets(batch[BatchKey.ROTATION_INDEX][:, axis],
+                                                  config.heads.rotation_bins,
+                                                  loss.rotation_label_sigma))
+                     for axis in range(3))
+    return total
+
+
 def test_cpu_policy_overfits_a_handful_of_samples():
     config = load_config('cpu')
     torch.manual_seed(0)
@@ -85,5 +104,8 @@ def test_cpu_policy_overfits_a_handful_of_samples():
     assert final['acc_translation'] == 1.0, final
     assert final['acc_rotation'] == 1.0, final
     assert final['acc_gripper'] == 1.0 and final['acc_collision'] == 1.0, final
-    assert final['loss_action'] < 0.25 * history[0]['loss_action']
+    # Measured above the loss's floor: Gaussian labels cannot be fitted below their entropy.
+    floor = _label_entropy(config, batch)
+    assert final['loss_action'] - floor < 0.25 * (history[0]['loss_action'] - floor), \
+        (floor, history[0], final)
     assert final['loss_rgb'] < 0.9 * history[0]['loss_rgb'], (history[0], final)

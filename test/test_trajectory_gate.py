@@ -133,10 +133,20 @@ def test_a_trajectory_queued_through_a_stall_is_refused_stale(planner, plan):
     np.testing.assert_array_equal(arm.run(0.5), planner.model.home)
 
 
-def test_a_stop_handled_before_the_older_trajectory_still_wins(planner, plan):
+def _stop(kind, arm, stamp_ns, off=0.0):
+    """A stop as the stand-in may receive it: empty, or the JTC's hold at the arm's joints
+    (`off` rad added to each: the sender's joint state was a little behind)."""
+    if kind == 'empty':
+        return tm.empty_trajectory(stamp_ns=stamp_ns)
+    q = np.array(arm.stand_in.arm.state(arm.stand_in.arm.time).positions) + off
+    return tm.hold_trajectory(topics.ARM_JOINTS, q, stamp_ns)
+
+
+@pytest.mark.parametrize('kind', ['empty', 'hold'])
+def test_a_stop_handled_before_the_older_trajectory_still_wins(planner, plan, kind):
     arm = Arm(planner)
     stamp = arm.now
-    arm.send(tm.empty_trajectory(stamp_ns=stamp + 100 * MS))     # reordered: stop first
+    arm.send(_stop(kind, arm, stamp + 100 * MS))                 # reordered: stop first
     arm.tick(100)
     with pytest.raises(Rejected) as refused:
         arm.send(tm.trajectory_msg(plan, stamp))
@@ -158,7 +168,8 @@ def test_a_future_stamp_starts_then_and_a_late_one_starts_on_receipt(planner, pl
     assert messages.stamp_ns(tm.trajectory_msg(plan, 5)) == 5
 
 
-def test_a_stop_issued_before_the_running_trajectory_arrived_cancels_it(planner, plan):
+@pytest.mark.parametrize('kind', ['empty', 'hold'])
+def test_a_stop_issued_before_the_running_trajectory_arrived_cancels_it(planner, plan, kind):
     # A short stall (within the tolerance) queues the trajectory and a stop issued after it;
     # the trajectory is handled first and starts, a tick runs, then the stop: it wins as if
     # handled first, the arm back where the trajectory found it.
@@ -167,10 +178,47 @@ def test_a_stop_issued_before_the_running_trajectory_arrived_cancels_it(planner,
     arm.now += 200 * MS
     assert 'executing' in arm.send(tm.trajectory_msg(plan, stamp))
     assert np.abs(arm.tick() - planner.model.home).max() > 0        # it moved a little
-    assert 'cancelled' in arm.send(tm.empty_trajectory(stamp_ns=stamp + 100 * MS))
+    assert 'cancelled' in arm.send(_stop(kind, arm, stamp + 100 * MS))
     np.testing.assert_array_equal(arm.run(0.5), planner.model.home)
     # A stop issued after the trajectory arrived halts it where it is, as always.
     arm.send(tm.trajectory_msg(plan, arm.now))
     moved = arm.run(0.3)
-    assert 'stopped, holding' in arm.send(tm.empty_trajectory(stamp_ns=arm.now))
+    assert 'stopped, holding' in arm.send(_stop(kind, arm, arm.now))
     np.testing.assert_array_equal(arm.run(0.3), moved)
+
+
+def test_the_executors_hold_stamped_0_supersedes_an_earlier_queued_trajectory(planner, plan):
+    # What the executor sends: the hold stamped 0, dated by its source timestamp. A trajectory
+    # queued for a future start and sent before it never runs; one sent after it does.
+    arm = Arm(planner)
+    sent = arm.now
+    assert 'executing' in arm.send(tm.trajectory_msg(plan, sent + 300 * MS), sent)
+    arm.tick(20)
+    assert 'stopped, holding' in arm.send(_stop('hold', arm, 0), arm.now - 5 * MS)
+    np.testing.assert_array_equal(arm.run(0.6), planner.model.home)
+    with pytest.raises(Rejected) as refused:      # delivered late, sent before the stop
+        arm.send(tm.trajectory_msg(plan, arm.now), sent + 10 * MS)
+    assert refused.value.cause == 'superseded_by_stop'
+    assert 'executing' in arm.send(tm.trajectory_msg(plan, arm.now), arm.now)
+
+
+@pytest.mark.parametrize('off', [0.01, 0.2])
+def test_a_hold_a_bit_off_halts_where_the_arm_is(planner, plan, off):
+    arm = Arm(planner)
+    arm.send(tm.trajectory_msg(plan, arm.now))
+    moved = arm.run(0.3)
+    text = arm.send(_stop('hold', arm, 0, off=off), arm.now)
+    assert 'stopped, holding' in text
+    # Beyond the tolerance (0.05 rad) the text, logged by the node, says so.
+    assert ('the hold point is 0.2000 rad' in text) == (off > 0.05), text
+    np.testing.assert_array_equal(arm.run(0.3), moved)          # no jump to the point
+
+
+def test_a_hold_is_never_refused_stale_or_during_an_emergency_stop(planner, plan):
+    arm = Arm(planner)
+    arm.send(tm.trajectory_msg(plan, arm.now))
+    moved = arm.run(0.3)
+    assert 'stopped' in arm.send(_stop('hold', arm, arm.now - 5_000 * MS))   # 5 s old
+    np.testing.assert_array_equal(arm.run(0.3), moved)
+    arm.stand_in.on_emergency_stop(True, arm.now)
+    assert 'stopped' in arm.send(_stop('hold', arm, 0), arm.now)

@@ -70,10 +70,37 @@ def test_bad_joint_names_are_rejected_by_name(plan, names, cause, named):
     assert error.value.cause == cause
 
 
-def test_the_empty_trajectory_is_the_stop_command():
+def test_the_empty_trajectory_is_still_read_as_a_stop():
     stop = tm.empty_trajectory()
     assert tm.is_stop(stop) and stop.joint_names == list(topics.ARM_JOINTS)
     assert tm.is_stop(messages.deserialize(messages.serialize(stop), tm.JOINT_TRAJECTORY))
+    assert tm.hold_positions(stop, topics.ARM_JOINTS) is None
+
+
+def test_the_stop_command_is_the_jtcs_hold(plan):
+    q = np.linspace(-0.3, 0.3, 7)
+    stop = tm.stop_trajectory(topics.ARM_JOINTS, q)
+    wire = messages.deserialize(messages.serialize(stop), tm.JOINT_TRAJECTORY)
+    for msg in (stop, wire):
+        (point,) = msg.points
+        assert tm.is_stop(msg) and messages.stamp_ns(msg) == 0
+        assert msg.joint_names == list(topics.ARM_JOINTS)
+        np.testing.assert_array_equal(point.positions, q)
+        assert not np.any(point.velocities) and not np.any(point.accelerations)
+        assert (point.time_from_start.sec, point.time_from_start.nanosec) == (0, 0)
+    # Joints in another order are read back in the arm's order.
+    order = list(reversed(topics.ARM_JOINTS))
+    reordered = tm.hold_trajectory(tuple(order), q[::-1])
+    np.testing.assert_array_equal(tm.hold_positions(reordered, topics.ARM_JOINTS), q)
+    # No joint state yet: the empty trajectory.
+    assert not tm.stop_trajectory(topics.ARM_JOINTS, None).points
+    # A one-point trajectory due later, and a plan, are motions, not stops.
+    assert not tm.is_stop(tm.trajectory_msg(plan))
+    later = tm.hold_trajectory(topics.ARM_JOINTS, q)
+    later.points[0].time_from_start = tm._duration(0.5)
+    assert not tm.is_stop(later)
+    with pytest.raises(ValueError, match='one per joint'):
+        tm.hold_trajectory(topics.ARM_JOINTS, q[:6])
 
 
 def test_gripper_commands_are_checked():

@@ -5,10 +5,15 @@ A JointTrajectory carries no gripper: the executor sends the gripper's drive tar
 on GRIPPER_COMMAND once the arm has arrived (xArm's gripper is its own device), so a plan read
 back from a message gets the gripper command its caller passes (the arm's current one: a
 trajectory never moves the gripper). The header stamp is the start time: the executor stamps
-every trajectory (its send time plus a small lead) and every stop, so that a receiver can tell
-a stale one (motion/trajectory_gate.py); 0 means "start on receipt" (trajectory_msgs' rule).
-An EMPTY trajectory (no points) is this suite's "stop and hold now" (msgs_doc/topics.md says
-what a real driver does with one).
+every trajectory (its send time plus a small lead), so that a receiver can tell a stale one
+(motion/trajectory_gate.py); 0 means "start on receipt" (trajectory_msgs' rule).
+A stop ("hold now") is the stock JointTrajectoryController's own hold: ONE point at the arm's
+measured joints, zero velocities and accelerations, time_from_start 0, stamp 0
+(hold_trajectory; the JTC rejects an empty trajectory, and refuses a non-zero stamp whose
+trajectory "ends in the past", which a hold stamped at its decision always does on arrival).
+A receiver reads when a stamp-0 stop was issued from its DDS source timestamp (the gate's
+start_of). An EMPTY trajectory (no points) is still read as a stop too, and is what the
+executor sends before it has any joint state.
 The state builders are the single place the cell topics are built: the bag recorder, the live
 simulated cell and the kinematic stand-in all publish through them, so their topics match.
 """
@@ -55,14 +60,55 @@ def trajectory_msg(plan: JointTrajectoryPlan, stamp_ns: int = 0) -> object:
 
 def empty_trajectory(joint_names: tuple[str, ...] = topics.ARM_JOINTS,
                      stamp_ns: int = 0) -> object:
-    """The stop command: a trajectory without points (the arm holds where it is), stamped
-    when it was decided (a stop wins over every trajectory that starts before its stamp)."""
+    """A stop without points (the arm holds where it is), stamped when it was decided (a stop
+    wins over every trajectory that starts before its stamp). A stock JTC rejects it: see
+    hold_trajectory."""
     return _T[JOINT_TRAJECTORY](header=messages.header(stamp_ns),
                                 joint_names=list(joint_names), points=[])
 
 
+def hold_trajectory(joint_names: tuple[str, ...], positions: np.ndarray,
+                    stamp_ns: int = 0) -> object:
+    """The stop command a stock JointTrajectoryController accepts: one point at `positions`
+    (the arm's latest measured joints), zero velocities and accelerations, time_from_start 0.
+    Send it stamped 0 (see the module docstring: the JTC drops a stamped one as ended in the
+    past); the receiver's stop-wins rule then reads its DDS source timestamp."""
+    q = np.asarray(positions, dtype=np.float64)
+    if q.shape != (len(joint_names),):
+        raise ValueError(f'hold positions {q.tolist()}: expected one per joint of '
+                         f'{list(joint_names)}')
+    point = _T['trajectory_msgs/msg/JointTrajectoryPoint'](
+        positions=q.copy(), velocities=np.zeros(len(q)), accelerations=np.zeros(len(q)),
+        effort=np.zeros(0), time_from_start=_duration(0.0))
+    return _T[JOINT_TRAJECTORY](header=messages.header(stamp_ns),
+                                joint_names=list(joint_names), points=[point])
+
+
+def stop_trajectory(joint_names: tuple[str, ...], positions: np.ndarray | None) -> object:
+    """The executor's stop, stamped 0 (start now): the hold at the latest joint state, or, with
+    none received yet, the empty trajectory (nothing it commanded can be moving, and there is
+    no point to hold at)."""
+    if positions is None:
+        return empty_trajectory(joint_names, 0)
+    return hold_trajectory(joint_names, positions, 0)
+
+
 def is_stop(msg: object) -> bool:
-    return len(msg.points) == 0
+    """An empty trajectory, or a hold: a single point with time_from_start 0."""
+    points = msg.points
+    return len(points) == 0 or (len(points) == 1 and _seconds(points[0].time_from_start) == 0.0)
+
+
+def hold_positions(msg: object, joint_names: tuple[str, ...]) -> np.ndarray | None:
+    """A hold's point in joint_names' order; None for an empty stop or one that cannot be read
+    (a stop is a stop whatever its point says: the receiver halts where the arm is)."""
+    if len(msg.points) != 1:
+        return None
+    names, q = list(msg.joint_names), np.asarray(msg.points[0].positions, dtype=np.float64)
+    if len(q) != len(names) or sorted(names) != sorted(joint_names) or len(set(names)) != len(
+            names) or not np.isfinite(q).all():
+        return None
+    return q[[names.index(n) for n in joint_names]]
 
 
 def plan_from_msg(msg: object, joint_names: tuple[str, ...],

@@ -37,6 +37,9 @@ LIMIT_TOLERANCE = 0.01
 POSITION_TOLERANCE_RAD = 1e-4
 # How far (rad) a plan's first point at t = 0 may be from the current joints.
 START_TOLERANCE_RAD = 1e-3
+# How far (rad) a stop's hold point (the sender's latest joint state) may be from where the arm
+# is before the receiver says so; either way a stop halts where the arm is (sim/live.py).
+HOLD_TOLERANCE_RAD = 0.05
 # Instants per segment at which the executed motion is checked (module docstring) ...
 _SAMPLES_PER_SEGMENT = 32
 # ... a chunk of segments at a time (memory stays flat for a long plan) ...

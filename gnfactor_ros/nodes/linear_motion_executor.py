@@ -4,7 +4,8 @@ Thin over gnfactor_ros.suite.executor (MotionExecutor: the state machine and eve
 with request_steps, the episodes of a real cell with suite.episodes.CellEpisodes.
 Subscribes /gnfactor/keyframe, /xarm/joint_states, /xarm/gripper_states, the emergency stop
 (and /instruction with request_steps); publishes the trajectory controller's JointTrajectory
-(stamped with its start, trajectory_lead_s ahead; empty = stop, stamped now),
+(stamped with its start, trajectory_lead_s ahead; a stop is the JTC's hold, one point at the
+latest joint state, time_from_start 0, stamp 0: dated by its DDS source timestamp),
 /xarm/gripper_command (Float64 drive target), the latched
 /gnfactor/motion_status (and /gnfactor/step_request with request_steps). Joint states,
 gripper states (and the instruction) that do not come (no arm driver) are named in a throttled
@@ -127,7 +128,7 @@ class LinearMotionExecutorNode(SuiteNode):
     def _apply(self, out: Outputs) -> None:
         """Publish what the state machine decided, in order: stop, trajectory, gripper, status."""
         if out.stop:
-            self._trajectory(tm.empty_trajectory(self.logic.joint_names, self.now_ns()))
+            self._trajectory(self.logic.stop_msg())
             self.health.count('stops')
         if out.trajectory is not None:
             self._trajectory(tm.trajectory_msg(out.trajectory, round(out.start * 1e9)))

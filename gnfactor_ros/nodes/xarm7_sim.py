@@ -9,6 +9,8 @@ With scene 'cell' it also publishes the cameras, /instruction, /calibration,
 Stamps are the node clock (scene: the episode's start on the node clock + sim time).
 A trajectory runs from its header stamp, and one that is stale, superseded by a stop, too far
 ahead, or beyond the joint limits is refused with its cause (sim/live.py, motion/standin.py).
+A stop (the JTC's hold: one point with time_from_start 0; or an empty trajectory) is never
+refused: it halts the arm where it is, and the log line says when its point was elsewhere.
 """
 
 from __future__ import annotations

@@ -21,11 +21,14 @@ a bag carry identical messages):
   dropped its trajectory for the same stall.
 Both check a trajectory as the arm's controller would (joint names, sizes, NaN, the position,
 velocity and acceleration limits of the motion as executed, the first point at the current
-joints, not busy: the stand-in's checks) and reject it with a cause; an empty trajectory stops
-and holds; the emergency stop halts at once (the next state holds) and rejects motion until it
-is released. When a trajectory may run is motion.trajectory_gate's: it starts at its header
-stamp (a future one waits, up to max_start_ahead_s), one whose start is older than
-trajectory_stale_s on receipt is refused, a stop wins over every trajectory that started before
+joints, not busy: the stand-in's checks) and reject it with a cause; a stop (the JTC's hold:
+one point, time_from_start 0; or an empty trajectory) halts and holds where the arm is, never
+jumping to the hold's point (one further than HOLD_TOLERANCE_RAD from the arm is said in the
+returned text), and is never refused as stale; the emergency stop halts at once (the next
+state holds) and rejects motion until it is released. When a trajectory may run is
+motion.trajectory_gate's: it starts at its header stamp (a future one waits, up to
+max_start_ahead_s), one whose start is older than trajectory_stale_s on receipt is refused
+(never a stop), a stop wins over every trajectory that started before
 it (one issued before the running trajectory arrived cancels it as if handled first), and a
 stall of this process longer than trajectory_stale_s halts the running trajectory where the
 arm was before the stall (`notices` says so, for the node to log and count).
@@ -44,7 +47,7 @@ from gnfactor_ros.data import trajectory_messages as tm
 from gnfactor_ros.motion.config import MotionConfig
 from gnfactor_ros.motion.plan import GripperCommand
 from gnfactor_ros.motion.robot import XArm7Model
-from gnfactor_ros.motion.standin import XArm7StandIn
+from gnfactor_ros.motion.standin import HOLD_TOLERANCE_RAD, XArm7StandIn
 from gnfactor_ros.motion.trajectory_gate import TrajectoryGate
 from gnfactor_ros.sim import recorder
 from gnfactor_ros.sim.physics import CellPhysics
@@ -146,7 +149,8 @@ class _ArmFrontEnd:
         return notices
 
     def on_trajectory(self, msg: object, now_ns: int, sent_ns: int = 0) -> str:
-        """Start (or, empty, stop) a trajectory; Rejected with a cause when it may not run.
+        """Start (or, a stop: tm.is_stop, stop) a trajectory; Rejected with a cause when it may
+        not run (a stop always runs).
 
         sent_ns: when the publisher sent it (the DDS source timestamp; 0 = unknown), the start
         of a trajectory stamped 0.
@@ -156,14 +160,16 @@ class _ArmFrontEnd:
         t = self._time(now_ns)
         stamp = messages.stamp_ns(msg)
         if tm.is_stop(msg):
+            kind = 'hold' if msg.points else 'empty trajectory'
+            off = self._hold_offset(msg, t)
             self.gate.stop(stamp, sent_ns, now_ns)
             if self.arm.moving and self._received_ns > self.gate.last_stop_ns:
                 # Issued before the running trajectory even arrived (both queued by a stall,
                 # handled in turn): it wins as if handled first.
                 if self.arm.cancel(t):
-                    return 'empty trajectory issued before the running one arrived: cancelled'
+                    return f'stop ({kind}) issued before the running one arrived: cancelled{off}'
             self.arm.halt(t, gripper=False)
-            return 'empty trajectory: stopped, holding'
+            return f'stop ({kind}): stopped, holding{off}'
         if self.halted:
             raise Rejected('emergency_stop', 'trajectory while the emergency stop is active')
         state = self.arm.state(t)
@@ -177,6 +183,18 @@ class _ArmFrontEnd:
             raise Rejected(accepted.cause, f'trajectory rejected: {accepted.reason}')
         self._received_ns = int(now_ns)
         return accepted.reason
+
+    def _hold_offset(self, msg: object, t: float) -> str:
+        """'' unless a hold's point is more than HOLD_TOLERANCE_RAD from the arm at t: then the
+        text that says so (the arm halts where it is all the same; no jump to the point)."""
+        point = tm.hold_positions(msg, self.arm.joint_names)
+        if point is None:
+            return ''
+        off = float(np.abs(point - np.array(self.arm.state(t).positions)).max())
+        if off <= HOLD_TOLERANCE_RAD:
+            return ''
+        return (f' (the hold point is {off:.4f} rad from where the arm is, > '
+                f'{HOLD_TOLERANCE_RAD:g} rad: halted where the arm is, not moved to it)')
 
     def _ready(self) -> None:
         if self.arm is None:

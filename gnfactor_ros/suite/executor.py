@@ -10,7 +10,7 @@ clock), so tests drive it without sleeping.
   sent stamped to start trajectory_lead_s from now (the arm waits for its start, so delivery
   latency never starts it part-way; a stalled arm can tell it is stale), 'executing', phase
   moving.
-- tick (monitor_hz) while moving: e-stop -> stop (an empty trajectory) + 'stopped'
+- tick (monitor_hz) while moving: e-stop -> stop (stop_msg: the JTC's hold) + 'stopped'
   'emergency_stop'; joint states stale -> stop + 'stopped' 'joint_states_stale'; at the goal
   (every joint within goal_tolerance_rad, at rest, the plan's duration elapsed) -> if the
   keyframe's gripper state differs from the reported one (data.topics.gripper_open of the drive
@@ -92,7 +92,7 @@ class ExecutorConfig:
 class Outputs:
     """What one input makes the node send, in this order: stop, trajectory, gripper, status."""
 
-    stop: bool = False                          # an empty JointTrajectory (hold now)
+    stop: bool = False                          # MotionExecutor.stop_msg (hold now)
     trajectory: JointTrajectoryPlan | None = None
     start: float = 0.0                          # the trajectory's start (its header stamp), s
     gripper: float | None = None                # drive_joint target, rad
@@ -140,6 +140,15 @@ class MotionExecutor:
         self.q, self.qd = tm.joint_positions(msg, self.joint_names)
         self.joints_at = now
         self.joints_sent_at = sent
+
+    def stop_msg(self) -> object:
+        """The stop to send (Outputs.stop): the stock JointTrajectoryController's hold, one point
+        at the latest joint state, time_from_start 0, stamp 0 (the JTC rejects an empty
+        trajectory, and a stamped hold as ending in the past; a receiver dates the stop by its
+        DDS source timestamp, i.e. when it was sent, right after the decision). With no joint
+        state yet it is the empty trajectory: nothing this executor commanded can be moving,
+        and there is nothing to hold at (it refuses keyframes until joint states come)."""
+        return tm.stop_trajectory(self.joint_names, self.q)
 
     def on_gripper_state(self, msg: object, now: float) -> None:
         self.drives.append((now, tm.gripper_drive(msg)))
