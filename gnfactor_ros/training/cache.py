@@ -60,6 +60,9 @@ class DatasetConfig:
     # PerAct's demo augmentation: > 0 also makes a sample of every demo_stride-th front frame
     # between a step's first frame and its keyframe, with that keyframe as the target (no target
     # views: those exist at rest frames only). 0: one sample per keyframe step.
+    # Measured (PerAct, stride 5, 3000 steps, 450 episodes): 0% closed loop against 14.7%
+    # without. The policy repeats the keyframe it has just reached: the last frames before an
+    # arrival (target: that keyframe) look like the next step's first frame. Off until fixed.
     demo_stride: int = 0
     teacher_device: str = 'cpu'
 
