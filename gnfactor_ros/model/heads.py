@@ -16,7 +16,9 @@ heads.fuse_kernel_size 1 makes it a per-voxel layer, 27x cheaper, still non-line
 The official GNFactor code has it (256 -> 128): at 100^3 that one conv is 1.8 TFLOP per sample,
 about 7x the rest of the network, so the paper's single conv (fuse_channels 0) is the default.
 
-The spatial softmax follows PerAct's SpatialSoftmax3D (fixed temperature 0.01, coordinates
+The global and local read-outs run as one autograd function (model/volume_pool.py: one
+gradient volume instead of four); spatial_softmax_3d below is its reference. The spatial softmax
+follows PerAct's SpatialSoftmax3D (fixed temperature 0.01, coordinates
 linspace(-1, 1, n) per axis) with one fix: PerAct builds its grids with np.meshgrid's default 'xy'
 indexing, which swaps the first two axes of the expected coordinate; ours reads x from axis 2,
 y from axis 3, z from axis 4 of (B, C, X, Y, Z).
@@ -31,6 +33,7 @@ from torch import nn
 import torch.nn.functional as F
 
 from gnfactor_ros.model.config import HeadsConfig
+from gnfactor_ros.model.volume_pool import volume_readout
 
 SPATIAL_SOFTMAX_TEMPERATURE = 0.01  # PerAct's constant: sharp enough to track a single peak
 GRIPPER_CLASSES = 2
@@ -184,7 +187,6 @@ class QHeads(nn.Module):
         b = volume.shape[0]
         u = self.fuse(volume)                                         # (B, C_u, X, Y, Z)
         translation = self.translation(u).squeeze(1)                  # (B, X, Y, Z)
-        parts = [u.amax(dim=(2, 3, 4)), spatial_softmax_3d(u)]        # (B, C_u), (B, 3 C_u)
         if self.local:
             if proprio is None or proprio.shape != (b, self.proprio_dim):
                 raise ValueError(f"'local' QHeads need proprio ({b}, {self.proprio_dim}); got "
@@ -196,8 +198,10 @@ class QHeads(nn.Module):
             if target_index.shape != (b, 3):
                 raise ValueError(f'target_index shape {tuple(target_index.shape)}: expected '
                                  f'({b}, 3)')
-            x, y, z = target_index.long().unbind(dim=1)               # (B,) each
-            parts += [u[torch.arange(b, device=u.device), :, x, y, z], proprio.to(u.dtype)]
+        # [max (B, C_u), spatial softmax (B, 3 C_u), u at the voxel (B, C_u) when local]
+        readout = volume_readout(u, target_index if self.local else None,
+                                 SPATIAL_SOFTMAX_TEMPERATURE)
+        parts = [readout, proprio.to(readout.dtype)] if self.local else [readout]
         logits = self.mlp(torch.cat(parts, dim=1))                    # (B, 3 R + 4)
         bins = self.config.rotation_bins
         rotation = logits[:, :3 * bins].reshape(b, 3, bins)           # (B, 3, R)

@@ -1,0 +1,86 @@
+"""The heads' global (and local) read-out of the volume u, as one autograd function.
+
+The MLP of Q_rot / Q_open / Q_collide reads [max over voxels of u (B, C), 3D spatial softmax of u
+(B, 3 C)] and, for 'local' heads, u at the translation voxel (B, C). Written as three autograd
+ops on a (B, C, X, Y, Z) volume, the backward allocates a full-volume gradient per op (the max's
+tie mask, the softmax's marginal sums, the gather's zero-filled scatter) and adds them up: at
+40^3 that was about 60% of a cpu-config training step. Here the forward keeps the softmax
+probabilities and the max's argmax, and the backward writes ONE gradient volume in place:
+
+    dL/du = p * (g_E . c - g_E . E) / T  (+ g_max at the argmax)  (+ g_local at the voxel)
+
+with p the softmax, E its expected coordinates, c the voxel coordinates and T the temperature.
+Same values as heads.spatial_softmax_3d and torch.amax (a tie in the max sends its gradient to
+one of the tied voxels, torch.amax splits it; both are subgradients).
+"""
+
+from __future__ import annotations
+
+import torch
+
+
+def voxel_coordinates(shape: tuple[int, int, int], device: torch.device) -> torch.Tensor:
+    """(X Y Z, 3) float32 coordinates, linspace(-1, 1, n) per axis (-1 when n == 1), row-major."""
+    axes = [torch.linspace(-1.0, 1.0, n, device=device) if n > 1 else
+            torch.full((1,), -1.0, device=device) for n in shape]
+    grid = torch.meshgrid(*axes, indexing='ij')
+    return torch.stack([g.reshape(-1) for g in grid], dim=1)          # (N, 3)
+
+
+class _VolumeReadout(torch.autograd.Function):
+    """(B, C, X, Y, Z), (B, 3) int64 or None -> (B, 4 C [+ C]) (module docstring)."""
+
+    @staticmethod
+    def forward(ctx, volume: torch.Tensor, target_index: torch.Tensor | None,  # noqa: ANN001
+                temperature: float) -> torch.Tensor:
+        b, c, nx, ny, nz = volume.shape
+        flat = volume.reshape(b, c, -1)                                # (B, C, N)
+        peak, peak_index = flat.max(dim=2)                             # (B, C) each
+        probs = torch.softmax(flat.float() / temperature, dim=2)       # (B, C, N) fp32
+        coords = voxel_coordinates((nx, ny, nz), volume.device)        # (N, 3)
+        expected = torch.matmul(probs, coords)                         # (B, C, 3)
+        parts = [peak.float(), expected.reshape(b, 3 * c)]
+        flat_target = None
+        if target_index is not None:
+            x, y, z = target_index.long().unbind(dim=1)                # (B,) each
+            flat_target = (x * ny + y) * nz + z                        # (B,)
+            parts.append(flat.gather(2, flat_target.view(b, 1, 1).expand(b, c, 1))
+                         .squeeze(2).float())                          # (B, C)
+        ctx.save_for_backward(probs, coords, expected, peak_index, flat_target)
+        ctx.temperature = temperature
+        ctx.volume_shape, ctx.volume_dtype = volume.shape, volume.dtype
+        return torch.cat(parts, dim=1)
+
+    @staticmethod
+    def backward(ctx, grad_out: torch.Tensor):  # noqa: ANN001, ANN205 - autograd context
+        probs, coords, expected, peak_index, flat_target = ctx.saved_tensors
+        b, c = probs.shape[:2]
+        grad_out = grad_out.float()
+        grad_peak = grad_out[:, :c]                                    # (B, C)
+        grad_expected = grad_out[:, c:4 * c].reshape(b, c, 3)          # (B, C, 3)
+        # Softmax backward through E = p @ coords: dL/dlogit = p * (g.c - g.E) / T.
+        grad = torch.matmul(grad_expected, coords.t())                 # (B, C, N)
+        grad.sub_((grad_expected * expected).sum(dim=2, keepdim=True))
+        grad.mul_(probs).div_(ctx.temperature)
+        grad.scatter_add_(2, peak_index.unsqueeze(2), grad_peak.unsqueeze(2))
+        if flat_target is not None:
+            grad_local = grad_out[:, 4 * c:5 * c]                      # (B, C)
+            grad.scatter_add_(2, flat_target.view(b, 1, 1).expand(b, c, 1),
+                              grad_local.unsqueeze(2))
+        return grad.reshape(ctx.volume_shape).to(ctx.volume_dtype), None, None
+
+
+def volume_readout(volume: torch.Tensor, target_index: torch.Tensor | None,
+                   temperature: float) -> torch.Tensor:
+    """[max (B, C), spatial softmax (B, 3 C) as [c0 x, c0 y, c0 z, ...], u at target (B, C)].
+
+    volume (B, C, X, Y, Z); target_index (B, 3) int64 voxel (x, y, z) or None (no local part).
+    Returns float32 (B, 4 C) or (B, 5 C).
+    """
+    if volume.dim() != 5:
+        raise ValueError(f'volume_readout volume shape {tuple(volume.shape)}: expected '
+                         '(B, C, X, Y, Z)')
+    if target_index is not None and target_index.shape != (volume.shape[0], 3):
+        raise ValueError(f'target_index shape {tuple(target_index.shape)}: expected '
+                         f'({volume.shape[0]}, 3)')
+    return _VolumeReadout.apply(volume, target_index, float(temperature))
