@@ -13,8 +13,8 @@ import dataclasses
 import logging
 
 import torch
-from torch.utils.flop_counter import FlopCounterMode
 
+from gnfactor_ros.bench.flops import forward_flops
 from gnfactor_ros.bench.motion import bench_motion
 from gnfactor_ros.bench.sim import bench_sim
 from gnfactor_ros.bench.timing import BenchSettings, measure, Row, Timing
@@ -109,19 +109,17 @@ def bench_policy(settings: BenchSettings) -> list[Row]:
                   batch[BatchKey.LANG_MASK])
         with torch.no_grad():
             forward = measure(lambda: policy.encode_and_act(*inputs), repeats=settings.repeats)
-        # FlopCounterMode's module tracker needs autograd on; the pass is forward-only anyway.
-        counter = FlopCounterMode(display=False)
-        with counter:
-            policy.encode_and_act(*inputs)
-        gflops = counter.get_total_flops() / forward.median_s / 1e9
+        # Under autograd (FlopCounterMode's module tracker needs it); forward-only anyway.
+        flops = forward_flops(lambda: policy.encode_and_act(*inputs))     # attention included
+        gflops = flops / forward.median_s / 1e9
         rows.append(Row('policy forward', f'{name} (batch 1, no grad)', forward,
                         f'matmul at {matmul_gflops:.0f} GFLOP/s', matmul,
-                        f'{counter.get_total_flops() / 1e9:.1f} GFLOP at {gflops:.1f} GFLOP/s; '
+                        f'{flops / 1e9:.1f} GFLOP at {gflops:.1f} GFLOP/s; '
                         'ratio = achieved / matmul GFLOP/s',
                         ratio_override=gflops / matmul_gflops))
         with torch.no_grad(), inference_autocast(torch.device(settings.device), 'bf16'):
             bf16 = measure(lambda: policy.encode_and_act(*inputs), repeats=settings.repeats)
-        bf16_gflops = counter.get_total_flops() / bf16.median_s / 1e9
+        bf16_gflops = flops / bf16.median_s / 1e9
         rows.append(Row('policy forward', f'{name} bf16 autocast (batch 1, no grad)', bf16,
                         'the fp32 forward above', forward,
                         f'{bf16_gflops:.1f} GFLOP/s = {bf16_gflops / bf16_matmul_gflops:.0%} of '
