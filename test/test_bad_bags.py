@@ -240,6 +240,7 @@ def test_launch_replay_of_a_bad_bag_is_one_line_and_starts_no_node(tmp_path):
 
 
 # -- replay: the bag_play node over DDS --------------------------------------------------------
+@pytest.mark.dds
 def test_bag_play_node_skips_the_bad_bags_of_a_folder_and_plays_the_rest(tmp_path):
     folder = _folder(tmp_path, 'truncated', 'damaged_chunk')
     domain, log = private_domain_id(), tmp_path / 'log'

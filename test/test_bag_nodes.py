@@ -18,6 +18,8 @@ from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, diagnostic_values
 from gnfactor_ros.suite.protocol import BAG_PLAY_STATUS, DIAGNOSTICS
 from ros_probe import private_domain_id, Probe, start_node, use_domain, wait_for
 
+pytestmark = pytest.mark.dds       # starts node processes that talk over DDS
+
 ROOT = Path(__file__).resolve().parents[1]
 BAG = ROOT / 'bags' / 'push_button_v02_s0002'          # the shortest shipped bag (3.8 s)
 FRONT = topics.color_topic('front')

@@ -9,6 +9,8 @@ from gnfactor_ros.bench import faults
 from gnfactor_ros.bench.fault_case import fault, Fault, FaultEnv
 from gnfactor_ros.cli.main import main
 
+pytestmark = [pytest.mark.dds, pytest.mark.slow]   # node processes over DDS; minutes
+
 # Cheap ones: the validators, node start-up refusals, a CLI refusal, and two cases on the
 # shared motion rig (xarm7_sim + linear_motion_executor over DDS). The others (launcher
 # signals, bags, the live cell) are what `gnfactor bench faults` runs; each has its own test.

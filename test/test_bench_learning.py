@@ -15,6 +15,8 @@ from gnfactor_ros.model.checkpoint import load_checkpoint, read_checkpoint
 from gnfactor_ros.paths import share_dir
 from gnfactor_ros.training.eval_report import EvalResults
 
+pytestmark = pytest.mark.slow      # minutes on 2 cores
+
 BAGS = ('push_button_v00_s0000', 'push_button_v01_s0001')
 
 

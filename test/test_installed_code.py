@@ -13,10 +13,13 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 import yaml
 
 from gnfactor_ros.launch.process import node_command, ros_environment
 from ros_probe import private_domain_id
+
+pytestmark = pytest.mark.dds       # starts node processes that talk over DDS
 
 BIN = Path(sys.executable).parent
 BOGUS = 'bogus gnfactor_ros imported from the current directory'

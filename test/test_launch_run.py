@@ -15,6 +15,8 @@ import yaml
 
 from ros_probe import private_domain_id
 
+pytestmark = pytest.mark.dds       # starts node processes that talk over DDS
+
 GNFACTOR = str(Path(sys.executable).parent / 'gnfactor')
 # The signal tests are about processes, not the model: an untrained policy starts the same
 # node whatever the shipped checkpoint's state (it is retrained when the cpu config changes).

@@ -24,6 +24,8 @@ from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, diagnostic_values
 from gnfactor_ros.suite.protocol import KeyframeCommand, MotionStatus, StepRequest
 from ros_probe import private_domain_id, Probe, start_node, use_domain, wait_for
 
+pytestmark = pytest.mark.dds       # starts node processes that talk over DDS
+
 # Every status, also two published back to back (the latched profile keeps only the last).
 STATUS_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)

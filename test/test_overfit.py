@@ -9,6 +9,7 @@ a capacity/wiring check, so the learning rate is 10x the paper's to keep it to a
 import dataclasses
 
 import numpy as np
+import pytest
 import torch
 
 from gnfactor_ros.core.action_coding import ActionCoder
@@ -21,6 +22,8 @@ from gnfactor_ros.model.lamb import build_optimizer
 from gnfactor_ros.model.losses import circular_bin_targets, gaussian_voxel_targets
 from gnfactor_ros.model.policy import GNFactorPolicy
 from gnfactor_ros.model.rays import sample_ray_batch
+
+pytestmark = pytest.mark.slow      # minutes on 2 cores
 
 NUM_SAMPLES = 3
 MAX_STEPS = 150

@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from gnfactor_ros.data import messages, topics
 from gnfactor_ros.data.bag_reader import read_messages
@@ -18,6 +19,8 @@ from gnfactor_ros.suite import protocol
 from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, diagnostic_values
 from gnfactor_ros.suite.qmap import MARKER_ARRAY
 from ros_probe import private_domain_id, Probe, start_node, use_domain, wait_for
+
+pytestmark = pytest.mark.dds       # starts node processes that talk over DDS
 
 BAG = Path(__file__).resolve().parents[1] / 'bags' / 'push_button_v00_s0000'
 COLOUR, DEPTH = topics.color_topic('front'), topics.depth_topic('front')

@@ -12,6 +12,7 @@ import signal
 import time
 
 import numpy as np
+import pytest
 
 from gnfactor_ros.data import messages, topics
 from gnfactor_ros.sim.camera_load_bag import write_camera_load_bag
@@ -19,6 +20,8 @@ from gnfactor_ros.ros import qos
 from gnfactor_ros.suite import protocol
 from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, diagnostic_values
 from ros_probe import private_domain_id, Probe, start_node, use_domain, wait_for
+
+pytestmark = [pytest.mark.dds, pytest.mark.slow]   # node processes over DDS; minutes
 
 # The instruction comes once from the test: the bag loops, and every new /instruction message
 # starts a new episode for the executor's step runner.

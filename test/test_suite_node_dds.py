@@ -2,6 +2,7 @@
 /diagnostics and logged, the node keeps running, and Ctrl-C stops it cleanly."""
 
 import numpy as np
+import pytest
 import yaml
 
 from gnfactor_ros.data import messages
@@ -9,6 +10,8 @@ from gnfactor_ros.ros import qos
 from gnfactor_ros.suite import protocol
 from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, diagnostic_values
 from ros_probe import private_domain_id, Probe, start_node, use_domain, wait_for
+
+pytestmark = pytest.mark.dds       # starts node processes that talk over DDS
 
 
 def _latest_values(probe):

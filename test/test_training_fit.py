@@ -24,6 +24,8 @@ from gnfactor_ros.model.config import load_config
 from gnfactor_ros.training.dataset import build_dataset, DatasetConfig, TrainingDataset
 from gnfactor_ros.training.trainer import train, TrainConfig
 
+pytestmark = pytest.mark.slow      # minutes on 2 cores
+
 BAGS = [Path(__file__).resolve().parents[1] / 'bags' / name
         for name in ('open_drawer_v00_s0000', 'turn_tap_v00_s0000')]
 STEPS = 240
