@@ -11,6 +11,7 @@ from gnfactor_ros.bench.learning import (comparison_markdown, late_mean, Learnin
                                          ratio_text, record_training_demos, run_learning_bench,
                                          ship)
 from gnfactor_ros.cli.main import main
+from gnfactor_ros.data.bag_reader import bag_topics
 from gnfactor_ros.model.checkpoint import load_checkpoint, read_checkpoint
 from gnfactor_ros.paths import share_dir
 from gnfactor_ros.training.eval_report import EvalResults
@@ -95,6 +96,16 @@ def test_training_demos_are_recorded_once_when_no_bags_are_given(tmp_path):
     assert record_training_demos(given) == folder
 
 
+def test_only_the_first_demos_carry_the_orbit_views(tmp_path):
+    config = LearningBenchConfig(out=tmp_path / 'run', tasks=('push_button',),
+                                 demos_per_task=2, orbit_demos_per_task=1, progress=False)
+    folder = record_training_demos(config)
+    bags = sorted(p for p in folder.iterdir() if p.is_dir())
+    assert [b.name for b in bags] == ['push_button_v00_s0000', 'push_button_v01_s0001']
+    orbit = [any(t.startswith('/orbit_') for t in bag_topics(b)) for b in bags]
+    assert orbit == [True, False]
+
+
 def test_the_second_run_reuses_the_finished_stages(bench):
     config, _, result, first_eval, peract_eval = bench
     assert peract_eval.stat().st_mtime_ns == first_eval     # not evaluated again
@@ -155,5 +166,7 @@ def test_bad_settings_are_named(capsys):
         LearningBenchConfig(generalization=('rainy',))
     with pytest.raises(ValueError, match='demos_per_task=-1'):
         LearningBenchConfig(demos_per_task=-1)
+    with pytest.raises(ValueError, match='orbit_demos_per_task=3: expected 0..demos_per_task=2'):
+        LearningBenchConfig(demos_per_task=2, orbit_demos_per_task=3)
     assert main(['bench', 'learning', 'voxelizer']) == 2
     assert 'runs alone' in capsys.readouterr().err

@@ -37,6 +37,9 @@ class LearningBenchConfig:
 
     bags: Path | None = None               # None: record demos_per_task demos into OUT/demos
     demos_per_task: int = 20               # the paper's 20 demos per task (seeds 0..19)
+    # Of those, the first orbit_demos_per_task carry the 19 orbit views (field supervision);
+    # the rest are recorded without them (action samples only). None: all of them.
+    orbit_demos_per_task: int | None = None
     out: Path = Path('out/bench_learning')
     model_config: str = 'cpu'
     tasks: tuple[str, ...] = ()            # () = every task of the simulated cell
@@ -80,6 +83,10 @@ class LearningBenchConfig:
         if self.variations not in ('demos', 'all'):
             raise ValueError(f"learning bench variations={self.variations!r}: expected 'demos' "
                              "(the training bags' variations) or 'all'")
+        if self.orbit_demos_per_task is not None \
+                and not 0 <= self.orbit_demos_per_task <= self.demos_per_task:
+            raise ValueError(f'learning bench orbit_demos_per_task={self.orbit_demos_per_task}: '
+                             f'expected 0..demos_per_task={self.demos_per_task}')
         if self.demos_per_task < 0 or self.curve_episodes < 0:
             raise ValueError(f'learning bench demos_per_task={self.demos_per_task}, '
                              f'curve_episodes={self.curve_episodes}: expected >= 0')
@@ -153,7 +160,11 @@ def record_training_demos(config: LearningBenchConfig) -> Path:
         return config.bags
     folder.mkdir(parents=True, exist_ok=True)
     done = folder / 'done.json'
+    orbit = config.demos_per_task if config.orbit_demos_per_task is None \
+        else config.orbit_demos_per_task
     wanted = {'per_task': config.demos_per_task, 'tasks': list(config.tasks)}
+    if orbit != config.demos_per_task:
+        wanted['orbit_per_task'] = orbit
     with open(config.out / '.demos.lock', 'w') as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         if not (done.is_file() and json.loads(done.read_text()) == wanted):
@@ -165,8 +176,14 @@ def record_training_demos(config: LearningBenchConfig) -> Path:
             cell = SimCell(render='none')
             try:
                 for task in config.tasks:
-                    record_demos(task, config.demos_per_task, folder, orbit=True,
-                                 progress=config.progress, cell=cell)
+                    # Seeds 0..orbit-1 with the orbit views, orbit..N-1 without.
+                    if orbit:
+                        record_demos(task, orbit, folder, orbit=True,
+                                     progress=config.progress, cell=cell)
+                    if config.demos_per_task > orbit:
+                        record_demos(task, config.demos_per_task - orbit, folder,
+                                     first_seed=orbit, orbit=False,
+                                     progress=config.progress, cell=cell)
             finally:
                 cell.close()
             done.write_text(json.dumps(wanted))

@@ -48,6 +48,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                'every task into OUT/demos, once)')
     learning.add_argument('--demos-per-task', type=int, default=defaults.demos_per_task,
                           help='expert demos recorded per task when --bags is not given')
+    learning.add_argument('--orbit-demos-per-task', type=int,
+                          default=defaults.orbit_demos_per_task,
+                          help='of those, how many carry the orbit views that supervise the '
+                               'field (seeds 0..M-1; default: all)')
     learning.add_argument('--generalization', nargs='*', default=list(defaults.generalization),
                           help='generalization variants evaluated on seed 0')
     learning.add_argument('--generalization-episodes', type=int,
@@ -98,7 +102,8 @@ def run_learning(args: argparse.Namespace) -> int:
         seeds=tuple(args.seeds), variants=tuple(args.variants), max_steps=args.max_steps,
         variations=args.variations,
         heldout_per_task=args.heldout_per_task, device=args.device,
-        demos_per_task=args.demos_per_task, generalization=tuple(args.generalization),
+        demos_per_task=args.demos_per_task,
+        orbit_demos_per_task=args.orbit_demos_per_task, generalization=tuple(args.generalization),
         generalization_episodes=args.generalization_episodes, curve_every=args.curve_every,
         curve_episodes=args.curve_episodes,
         progress=not args.no_progress)

@@ -39,7 +39,10 @@ def train_from_bags(config: TrainConfig, bags: Path, cache_dir: Path,
         return augment_sample(sample, rng, ranges, scene)
 
     policy_model = config.policy_config              # no rays for the baseline
-    dataset = TrainingDataset(cache, policy_model, augment=shift if config.augment else None,
+    # Zero ranges (a cell whose demos already cover its layouts) mean no augmentation at all:
+    # the samples stay bit-exact instead of passing through an identity transform.
+    augment = config.augment and (ranges.translation_m > 0 or ranges.yaw_deg > 0)
+    dataset = TrainingDataset(cache, policy_model, augment=shift if augment else None,
                               num_rays=config.num_rays, seed=config.seed, device=device)
     render_dataset = TrainingDataset(cache, policy_model, augment=None,
                                      num_rays=config.num_rays, seed=config.seed, device=device,
