@@ -94,10 +94,13 @@ optim:
   bias_correction: true         # LAMB only
   max_weight_norm: null         # LAMB only
   batch_size: 2
-  iterations: 3000
+  iterations: 5000
 augment:
-  # The cell's layouts vary by a few cm and about +-15 deg (PerAct's +-12.5 cm / +-45 deg is
-  # for a 1 m RLBench box and measured 29% translation / 0% rotation fit on these demos).
-  translation_m: 0.05
-  yaw_deg: 15.0
+  # Off: the cell's demos already cover its layouts (a few cm, about +-15 deg), and on a CPU
+  # budget the augmentation costs more fit than it buys. Measured (PerAct, 1500 steps, 20
+  # demos/task): +-5 cm / +-15 deg fits 13% of its own training keyframes to the voxel and 15%
+  # of held-out ones (under-fit); without it 46% and 16% (over-fit, so more demos, not
+  # augmentation). PerAct's +-12.5 cm / +-45 deg measured 29% translation / 0% rotation fit.
+  translation_m: 0.0
+  yaw_deg: 0.0
   max_tries: 10

@@ -210,4 +210,4 @@ def test_the_paper_config_keeps_lamb_and_the_cpu_config_uses_adamw():
     assert (cpu.optim.optimizer, cpu.optim.schedule) == ('adamw', 'cosine')
     assert paper.heads.action_features == 'global' and cpu.heads.action_features == 'local'
     assert (paper.augment.translation_m, paper.augment.yaw_deg) == (0.125, 45.0)
-    assert (cpu.augment.translation_m, cpu.augment.yaw_deg) == (0.05, 15.0)
+    assert (cpu.augment.translation_m, cpu.augment.yaw_deg) == (0.0, 0.0)   # demos cover it

@@ -233,3 +233,17 @@ def test_transform_helpers_and_views_none(sample):
 def test_config_is_validated(kwargs, match):
     with pytest.raises(ConfigError, match=match):
         AugmentConfig(**kwargs)
+
+
+def test_zero_ranges_train_on_the_exact_samples(sample, tmp_path):
+    from gnfactor_ros.model.config import load_config
+    from gnfactor_ros.training.pipeline import sample_augmentation
+    from gnfactor_ros.training.trainer import TrainConfig
+    paper = load_config('paper')
+    shifted = sample_augmentation(TrainConfig(model_config=paper, out=tmp_path))
+    moved = shifted(sample, np.random.default_rng(0))
+    assert not np.allclose(moved.keyframe_position, sample.keyframe_position)
+    assert sample_augmentation(TrainConfig(model_config=paper, out=tmp_path,
+                                           augment=False)) is None
+    still = dataclasses.replace(paper, augment=AugmentConfig(translation_m=0.0, yaw_deg=0.0))
+    assert sample_augmentation(TrainConfig(model_config=still, out=tmp_path)) is None

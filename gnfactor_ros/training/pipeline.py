@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Callable
 
 import torch
 
@@ -15,6 +16,21 @@ from gnfactor_ros.training import distributed
 from gnfactor_ros.training.augment import augment_sample
 from gnfactor_ros.training.dataset import build_dataset, DatasetConfig, TrainingDataset
 from gnfactor_ros.training.trainer import train, TrainConfig, TrainResult
+
+
+def sample_augmentation(config: TrainConfig) -> Callable | None:
+    """The dataset's Augment callable (sample, rng) -> sample, or None when there is none.
+
+    Zero ranges (a cell whose demos already cover its layouts) mean no augmentation at all: the
+    samples stay bit-exact instead of passing through an identity transform.
+    """
+    scene, ranges = config.model_config.scene, config.model_config.augment
+    if not config.augment or (ranges.translation_m <= 0 and ranges.yaw_deg <= 0):
+        return None
+
+    def shift(sample, rng):  # noqa: ANN001, ANN202 - the dataset's Augment callable
+        return augment_sample(sample, rng, ranges, scene)
+    return shift
 
 
 def train_from_bags(config: TrainConfig, bags: Path, cache_dir: Path,
@@ -33,16 +49,8 @@ def train_from_bags(config: TrainConfig, bags: Path, cache_dir: Path,
     if not context.is_main:
         cache = build_dataset(bags, cache_dir, dataset_config, progress=False)
     device = context.device if context.device.type == 'cuda' else torch.device('cpu')
-    scene, ranges = config.model_config.scene, config.model_config.augment
-
-    def shift(sample, rng):  # noqa: ANN001, ANN202 - the dataset's Augment callable
-        return augment_sample(sample, rng, ranges, scene)
-
     policy_model = config.policy_config              # no rays for the baseline
-    # Zero ranges (a cell whose demos already cover its layouts) mean no augmentation at all:
-    # the samples stay bit-exact instead of passing through an identity transform.
-    augment = config.augment and (ranges.translation_m > 0 or ranges.yaw_deg > 0)
-    dataset = TrainingDataset(cache, policy_model, augment=shift if augment else None,
+    dataset = TrainingDataset(cache, policy_model, augment=sample_augmentation(config),
                               num_rays=config.num_rays, seed=config.seed, device=device)
     render_dataset = TrainingDataset(cache, policy_model, augment=None,
                                      num_rays=config.num_rays, seed=config.seed, device=device,
