@@ -92,7 +92,7 @@ def _rows(path):
 
 def test_config_is_validated_and_defaults_come_from_the_model():
     config = TrainConfig(model_config=tiny_config(), out='run')
-    assert config.batch_size == 2 and config.steps == 3000 and config.num_rays == 16
+    assert config.batch_size == 2 and config.steps == 5000 and config.num_rays == 16
     assert TrainConfig(model_config=tiny_config(), out='r', baseline='peract').policy_config \
         .use_neural_field is False
     with pytest.raises(ValueError, match='batch_size'):
