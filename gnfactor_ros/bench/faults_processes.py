@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
-import io
 import os
 import pty
 import re
@@ -304,7 +303,6 @@ def killed_recording(env: FaultEnv) -> tuple[str, bool]:
     import numpy as np
     from rosbags.rosbag2 import Reader
 
-    from gnfactor_ros.cli.main import main
     from gnfactor_ros.data import messages, topics
     from gnfactor_ros.data.bag_reader import read_messages
     from gnfactor_ros.ros import qos
@@ -340,9 +338,9 @@ def killed_recording(env: FaultEnv) -> tuple[str, bool]:
     except Exception:                           # noqa: BLE001 - rosbags' ReaderError
         unreadable = True
     no_metadata = not (output / 'metadata.yaml').exists()
-    said = io.StringIO()
-    with contextlib.redirect_stdout(said):
-        code = main(['bag', 'reindex', str(output)])
+    # As a user runs it: the command line, in its own process.
+    code = subprocess.run([*GNFACTOR, 'bag', 'reindex', str(output)], capture_output=True,
+                          text=True, env=dict(os.environ), timeout=120).returncode
     kept = [messages.stamp_ns(item.msg) for item in read_messages(output, {topics.JOINT_STATES})]
     early = sum(1 for t in sent if t < sent[-1] - 2.0)
     in_order = kept == list(range(len(kept)))
@@ -355,17 +353,15 @@ def killed_recording(env: FaultEnv) -> tuple[str, bool]:
 @fault('9: sim record into a folder holding one of its bags',
        'exit 2, one line naming the bag and --resume, nothing recorded')
 def sim_record_existing(env: FaultEnv) -> tuple[str, bool]:
-    from gnfactor_ros.cli.main import main
     from gnfactor_ros.sim.demos import demo_paths
     out = env.folder('sim_record')
     first = demo_paths('push_button', 2, out, first_seed=3)[0]
     first.mkdir()
     (first / 'metadata.yaml').write_text('recorded before\n')
-    said = io.StringIO()
-    with contextlib.redirect_stderr(said):
-        code = main(['sim', 'record', '--task', 'push_button', '--episodes', '2', '--out',
-                     str(out), '--no-orbit', '--first-seed', '3'])
-    lines = said.getvalue().strip().splitlines()
+    result = subprocess.run([*GNFACTOR, 'sim', 'record', '--task', 'push_button', '--episodes',
+                             '2', '--out', str(out), '--no-orbit', '--first-seed', '3'],
+                            capture_output=True, text=True, env=dict(os.environ), timeout=120)
+    code, lines = result.returncode, result.stderr.strip().splitlines()
     one = len(lines) == 1 and str(first) in lines[0] and '--resume' in lines[0]
     untouched = sorted(out.iterdir()) == [first] and \
         (first / 'metadata.yaml').read_text() == 'recorded before\n'
