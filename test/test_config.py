@@ -47,7 +47,7 @@ def test_cpu_config_is_the_same_architecture_smaller():
 def test_unknown_keys_are_named(tmp_path):
     values = yaml.safe_load(open(load_config.__globals__['config_dir']() / 'model_cpu.yaml'))
     values['perceiver']['num_latentz'] = 3
-    with pytest.raises(ConfigError, match="num_latentz.*'perceiver'"):
+    with pytest.raises(ConfigError, match=r"perceiver: unknown key\(s\) \['num_latentz'\]"):
         config_from_dict(values)
     with pytest.raises(ConfigError, match='lerning_rate'):
         config_from_dict({'lerning_rate': 1})

@@ -41,7 +41,7 @@ def test_overrides_apply_and_bad_ones_name_the_problem():
      r"node policy: PolicyConfig: unknown parameters \['top_kk'\] \(known: .*top_k,"),
     ('sim', 'linear_motion_executor.stale_after_s=.inf', 'stale_after_s=inf: expected a finite'),
     ('sim', 'linear_motion_executor.workspace_min=[.nan,-0.5,0.0]',
-     'workspace_min=nan: expected a finite'),
+     r'workspace_min\[0\]=nan: expected a finite'),
     ('real', 'linear_motion_executor.monitor_hz=0', r'monitor_hz=0.0: expected > 0'),
     ('replay', 'bag_play.rate=fast', r"rate='fast': expected float"),
     ('replay', 'policy.top_k=[1,', r"--set 'policy.top_k=\[1,': value '\[1,' is not valid YAML"),

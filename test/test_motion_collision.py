@@ -109,7 +109,8 @@ def test_bad_collision_config_is_refused_by_name(tmp_path):
     for section, words in (
             ({'obstacles': [{'name': 'post', 'box_min': [0, 0, 0], 'box_max': [0, 1, 1]}]},
              'min < max'),
-            ({'obstacles': [{'name': 'post', 'min': [0, 0, 0]}]}, 'expected the keys'),
+            ({'obstacles': [{'name': 'post', 'min': [0, 0, 0]}]},
+             r"collision.obstacles\[0\]: unknown key\(s\) \['min'\], missing \['box_max', "),
             ({'obstacles': {'name': 'post'}}, 'expected a list'),
             ({'margin_m': float('nan')}, 'finite'),
             ({'fingers': 'claws'}, "fingers='claws'")):

@@ -60,7 +60,7 @@ def test_limits_wider_than_the_urdf_are_rejected_by_name():
 def test_unknown_keys_and_bad_values_are_named():
     with pytest.raises(ConfigError, match=r"unknown key\(s\) \['dampin'\]"):
         motion_config_from_dict({'ik': {'dampin': 0.1}})
-    with pytest.raises(ConfigError, match=r"section\(s\) \['planner'\]"):
+    with pytest.raises(ConfigError, match=r"unknown key\(s\) \['planner'\] \(known: collision, "):
         motion_config_from_dict({'planner': {}})
     with pytest.raises(ConfigError, match='limits.jerk'):
         motion_config_from_dict({'limits': {'jerk': [0.0] * 7}})

@@ -63,7 +63,7 @@ class FloatsConfig:
     ({'rate': float('inf'), 'box': []}, r'FloatsConfig.rate=inf: expected a finite number'),
     ({'rate': -float('inf'), 'box': []}, r'rate=-inf: expected a finite number'),
     ({'rate': float('nan'), 'box': []}, r'rate=nan: expected a finite number'),
-    ({'rate': 1.0, 'box': [0.0, float('nan')]}, r'box=nan: expected a finite number'),
+    ({'rate': 1.0, 'box': [0.0, float('nan')]}, r'box\[1\]=nan: expected a finite number'),
 ])
 def test_build_config_refuses_unknown_names_and_non_finite_floats(values, match):
     with pytest.raises(ValueError, match=match):
@@ -80,7 +80,7 @@ def test_load_node_config_refuses_unknown_or_non_finite_overrides_of_a_node(tmp_
     with pytest.raises(ValueError, match='stale_after_s=inf: expected a finite number'):
         load_node_config(ExecutorConfig, 'linear_motion_executor',
                          {'stale_after_s': float('inf')})
-    with pytest.raises(ValueError, match='workspace_min=nan: expected a finite number'):
+    with pytest.raises(ValueError, match=r'workspace_min\[0\]=nan: expected a finite number'):
         load_node_config(ExecutorConfig, 'linear_motion_executor',
                          {'workspace_min': [float('nan'), 0.0, 0.0]})
     with pytest.raises(ValueError, match='monitor_hz=0.0: expected > 0'):     # __post_init__

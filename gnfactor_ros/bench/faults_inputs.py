@@ -309,7 +309,7 @@ def set_overrides(env: FaultEnv) -> tuple[str, bool]:
              ('sim', 'linear_motion_executor.stale_after_s=.inf',
               'stale_after_s=inf: expected a finite'),
              ('sim', 'linear_motion_executor.workspace_min=[.nan,-0.5,0.0]',
-              'workspace_min=nan: expected a finite'))
+              'workspace_min[0]=nan: expected a finite'))
     seen, ok = [], True
     for profile, override, words in cases:
         try:

@@ -8,9 +8,14 @@ Multi-GPU: launch the same command through torchrun, one process per GPU; the gl
 from __future__ import annotations
 
 import argparse
+import functools
 from pathlib import Path
 
 import torch
+
+from gnfactor_ros.core.config_loader import field_default
+from gnfactor_ros.training.cache import DatasetConfig
+from gnfactor_ros.training.trainer import TrainConfig
 
 HELP = ('train GNFactor (or --baseline peract) from demo bags: checkpoints, CSV log, curves and '
         'rendered views under --out; multi-GPU: torchrun --nproc_per_node=2 -m '
@@ -18,7 +23,11 @@ HELP = ('train GNFactor (or --baseline peract) from demo bags: checkpoints, CSV 
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument('--config', default='cpu', help="model config: 'cpu', 'paper' or a path")
+    # The defaults are the dataclasses' own: the CLI and a TrainConfig built in code agree.
+    train = functools.partial(field_default, TrainConfig)
+    dataset = functools.partial(field_default, DatasetConfig)
+    parser.add_argument('--config', default=dataset('model_config'),
+                        help="model config: 'cpu', 'paper' or a path")
     parser.add_argument('--bags', type=Path, required=True,
                         help='folder of demo bags (rosbag2), e.g. bags/')
     parser.add_argument('--out', type=Path, required=True,
@@ -32,16 +41,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--baseline', choices=('peract',),
                         help='peract: the same training with the neural field off')
     parser.add_argument('--device', default='cuda' if torch.cuda.is_available() else 'cpu')
-    parser.add_argument('--seed', type=int, default=0)
-    parser.add_argument('--checkpoint-every', type=int, default=500)
-    parser.add_argument('--log-every', type=int, default=10)
-    parser.add_argument('--render-every', type=int, default=500,
+    parser.add_argument('--seed', type=int, default=train('seed'))
+    parser.add_argument('--checkpoint-every', type=int, default=train('checkpoint_every'))
+    parser.add_argument('--log-every', type=int, default=train('log_every'))
+    parser.add_argument('--render-every', type=int, default=train('render_every'),
                         help='render a view through the field every N steps (0: never)')
     parser.add_argument('--rays', type=int, help='rays per sample (default: render section)')
     parser.add_argument('--no-augment', action='store_true', help='no SE(3) augmentation')
-    parser.add_argument('--teacher', default='sim_semantic',
+    parser.add_argument('--teacher', default=dataset('teacher'),
                         help='teacher backend for the feature targets (dataset cache)')
-    parser.add_argument('--teacher-model', default='', help="the teacher's model folder / hub id")
+    parser.add_argument('--teacher-model', default=dataset('teacher_model'),
+                        help="the teacher's model folder / hub id")
     parser.add_argument('--fresh', action='store_true',
                         help='start from scratch even if OUT/checkpoints/last.pt exists')
     parser.add_argument('--no-progress', action='store_true', help='no progress bars')
@@ -49,9 +59,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from gnfactor_ros.model.config import load_config
-    from gnfactor_ros.training.dataset import DatasetConfig
     from gnfactor_ros.training.pipeline import train_from_bags
-    from gnfactor_ros.training.trainer import TrainConfig
 
     config = TrainConfig(
         model_config=load_config(args.config), out=args.out, steps=args.steps,

@@ -2,8 +2,9 @@
 
 Every number of the paper configuration lives in config/model_paper.yaml; config/model_cpu.yaml is
 the same architecture scaled to train on a 2-core CPU. The dataclass defaults are the paper's
-values, so a partial file is still exact, and
-`load_config` rejects unknown keys by name so that a typo never silently falls back to a default.
+values, so a partial file is still exact, and `load_config` (core/config_loader.py) rejects
+unknown keys by name so that a typo never silently falls back to a default, and a value of the
+wrong type naming it.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from typing import Any, Mapping
 
 import yaml
 
+from gnfactor_ros.core.config_loader import build_dataclass
 from gnfactor_ros.core.scene import ConfigError, SceneConfig, require as _require
 from gnfactor_ros.paths import config_dir
 
@@ -303,37 +305,10 @@ class GNFactorConfig:
         return dataclasses.asdict(self)
 
 
-_SECTIONS: dict[str, type] = {
-    'scene': SceneConfig, 'encoder': EncoderConfig, 'field': FieldConfig,
-    'render': RenderConfig, 'perceiver': PerceiverConfig, 'heads': HeadsConfig,
-    'loss': LossConfig, 'optim': OptimConfig, 'augment': AugmentConfig,
-}
-
-
-def _build_section(section: str, cls: type, values: Any) -> Any:
-    if not isinstance(values, Mapping):
-        raise ConfigError(f'config section {section!r}: expected a mapping, got {values!r}')
-    known = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(values) - set(known))
-    if unknown:
-        raise ConfigError(f'unknown key(s) {unknown} in config section {section!r}; '
-                          f'expected some of {sorted(known)}')
-    kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
-    return cls(**kwargs)
-
-
 def config_from_dict(values: Mapping[str, Any]) -> GNFactorConfig:
-    """Build a config from a nested mapping (YAML or a checkpoint), rejecting unknown keys."""
-    top_known = {f.name for f in dataclasses.fields(GNFactorConfig)}
-    unknown = sorted(set(values) - top_known)
-    if unknown:
-        raise ConfigError(f'unknown top-level config key(s) {unknown}; '
-                          f'expected some of {sorted(top_known)}')
-    kwargs: dict[str, Any] = {}
-    for key, value in values.items():
-        cls = _SECTIONS.get(key)
-        kwargs[key] = _build_section(key, cls, value) if cls else value
-    return GNFactorConfig(**kwargs)
+    """Build a config from a nested mapping (YAML or a checkpoint's `to_dict()`): values are
+    coerced by annotation and unknown keys refused by name (core/config_loader.py)."""
+    return build_dataclass(GNFactorConfig, values)
 
 
 def load_config(name_or_path: str | Path) -> GNFactorConfig:
@@ -346,4 +321,4 @@ def load_config(name_or_path: str | Path) -> GNFactorConfig:
         raise ConfigError(f'model config {str(name_or_path)!r} not found at {path}; '
                           f'expected a YAML path or one of {available}')
     values = yaml.safe_load(path.read_text()) or {}
-    return config_from_dict(values)
+    return build_dataclass(GNFactorConfig, values, source=str(path))

@@ -5,12 +5,12 @@ The arm's geometry is never typed here: it comes from example-robot-data's xarm7
 (validated against the URDF's by `XArm7Model`, they may only be tighter), the TCP offset of the
 gripper in use, the workspace box, what the whole arm must stay out of (table, obstacles, with
 the gripper's boxes), and the solver, path, timing and gripper settings.
-`load_motion_config` rejects unknown keys by name, so a typo never falls back to a default.
+`load_motion_config` (core/config_loader.py) rejects unknown keys by name, so a typo never falls
+back to a default, and refuses a value of the wrong type naming it.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,6 +18,7 @@ from typing import Any, Mapping
 
 import yaml
 
+from gnfactor_ros.core.config_loader import build_dataclass
 from gnfactor_ros.core.scene import ConfigError, require
 from gnfactor_ros.paths import config_dir
 
@@ -109,24 +110,6 @@ class BoxConfig:
         object.__setattr__(self, 'box_max', hi)
 
 
-def _boxes(values: object, name: str) -> tuple[BoxConfig, ...]:
-    if isinstance(values, Mapping) or not isinstance(values, (list, tuple)):
-        raise ConfigError(f'collision.{name}={values!r}: expected a list of boxes '
-                          '{name, box_min, box_max}')
-    boxes = []
-    for value in values:
-        if isinstance(value, BoxConfig):
-            boxes.append(value)
-            continue
-        keys = set(value) if isinstance(value, Mapping) else set()
-        if keys != {'name', 'box_min', 'box_max'}:
-            raise ConfigError(f'collision.{name} entry {value!r}: expected the keys name, '
-                              'box_min, box_max')
-        boxes.append(BoxConfig(str(value['name']), tuple(value['box_min']),
-                               tuple(value['box_max'])))
-    return tuple(boxes)
-
-
 @dataclass(frozen=True)
 class CollisionConfig:
     """What the planner keeps the whole arm out of, at every path sample (motion/collision.py).
@@ -153,9 +136,8 @@ class CollisionConfig:
                 f'collision table_z={self.table_z}, margin_m={self.margin_m}, '
                 f'finger_margin_m={self.finger_margin_m}: expected finite numbers')
         require(self.margin_m >= 0, f'collision.margin_m={self.margin_m}: expected >= 0')
-        object.__setattr__(self, 'obstacles', _boxes(self.obstacles, 'obstacles'))
-        object.__setattr__(self, 'gripper', _boxes(self.gripper, 'gripper'))
-        object.__setattr__(self, 'exempt_links', tuple(self.exempt_links))
+        for name in ('obstacles', 'gripper', 'exempt_links'):      # tuples, as the loader builds
+            object.__setattr__(self, name, tuple(getattr(self, name)))
         names = [b.name for b in self.gripper]
         require(len(set(names)) == len(names), f'collision.gripper names {names}: expected '
                 'distinct names')
@@ -264,29 +246,10 @@ class MotionConfig:
                 f'(robot.joint_names {self.robot.joint_names})')
 
 
-_SECTIONS = {f.name: f.default_factory for f in dataclasses.fields(MotionConfig)}
-
-
 def motion_config_from_dict(values: Mapping[str, Any]) -> MotionConfig:
-    """Build a MotionConfig from a nested mapping, rejecting unknown sections and keys by name."""
-    unknown = sorted(set(values) - set(_SECTIONS))
-    if unknown:
-        raise ConfigError(f'unknown motion config section(s) {unknown}; expected some of '
-                          f'{sorted(_SECTIONS)}')
-    sections = {}
-    for name, section in values.items():
-        cls = _SECTIONS[name]
-        if not isinstance(section, Mapping):
-            raise ConfigError(f'motion config section {name!r}: expected a mapping, got '
-                              f'{section!r}')
-        known = {f.name for f in dataclasses.fields(cls)}
-        bad = sorted(set(section) - known)
-        if bad:
-            raise ConfigError(f'unknown key(s) {bad} in motion config section {name!r}; '
-                              f'expected some of {sorted(known)}')
-        sections[name] = cls(**{k: tuple(v) if isinstance(v, list) else v
-                                for k, v in section.items()})
-    return MotionConfig(**sections)
+    """Build a MotionConfig from a nested mapping: values coerced by annotation, unknown
+    sections and keys refused by name (core/config_loader.py)."""
+    return build_dataclass(MotionConfig, values)
 
 
 def load_motion_config(name_or_path: str | Path = 'xarm7') -> MotionConfig:
@@ -297,4 +260,5 @@ def load_motion_config(name_or_path: str | Path = 'xarm7') -> MotionConfig:
     if not path.is_file():
         raise ConfigError(f'motion config {str(name_or_path)!r} not found at {path}; expected '
                           'a YAML path or a name under config/ (e.g. xarm7)')
-    return motion_config_from_dict(yaml.safe_load(path.read_text()) or {})
+    return build_dataclass(MotionConfig, yaml.safe_load(path.read_text()) or {},
+                           source=str(path))

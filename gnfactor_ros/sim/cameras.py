@@ -16,9 +16,10 @@ from pathlib import Path
 import numpy as np
 
 from gnfactor_ros.core.camera import CameraIntrinsics
+from gnfactor_ros.core.config_loader import check_keys
 from gnfactor_ros.core.scene import ConfigError, require
 from gnfactor_ros.paths import config_dir
-from gnfactor_ros.sim.config import check_keys, read_yaml
+from gnfactor_ros.sim.config import read_yaml
 
 ROLES = ('policy', 'side', 'orbit')
 

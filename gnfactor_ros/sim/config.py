@@ -8,13 +8,12 @@ not know lives here.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
 
 import yaml
 
+from gnfactor_ros.core.config_loader import build_dataclass
 from gnfactor_ros.core.scene import ConfigError, require
 from gnfactor_ros.paths import config_dir
 
@@ -28,15 +27,6 @@ def read_yaml(path: Path) -> dict:
         raise ConfigError(f'{path}: expected a mapping at the top level, got '
                           f'{type(data).__name__}')
     return data
-
-
-def check_keys(values: Mapping[str, Any], known: set[str], where: str) -> None:
-    """Reject unknown keys by name (a typo never falls back to a default)."""
-    if not isinstance(values, Mapping):
-        raise ConfigError(f'{where}: expected a mapping, got {values!r}')
-    unknown = sorted(set(values) - known)
-    if unknown:
-        raise ConfigError(f'{where}: unknown key(s) {unknown}; expected some of {sorted(known)}')
 
 
 @dataclass(frozen=True)
@@ -109,18 +99,8 @@ class SimConfig:
     recording: RecordingConfig = field(default_factory=RecordingConfig)
 
 
-_SECTIONS = {f.name: f.default_factory for f in dataclasses.fields(SimConfig)}
-
-
 def load_sim_config(path: Path | None = None) -> SimConfig:
-    """config/sim.yaml (or `path`) as a SimConfig."""
+    """config/sim.yaml (or `path`) as a SimConfig (core/config_loader.py: values coerced by
+    annotation, unknown keys refused by name)."""
     path = Path(path) if path is not None else config_dir() / 'sim.yaml'
-    raw = read_yaml(path)
-    check_keys(raw, set(_SECTIONS), str(path))
-    sections = {}
-    for name, values in raw.items():
-        cls = _SECTIONS[name]
-        check_keys(values, {f.name for f in dataclasses.fields(cls)}, f'{path}: {name}')
-        sections[name] = cls(**{k: tuple(v) if isinstance(v, list) else v
-                                for k, v in values.items()})
-    return SimConfig(**sections)
+    return build_dataclass(SimConfig, read_yaml(path), source=str(path))

@@ -17,18 +17,16 @@ from the values it got: command-line `-p` overrides land here too.
 from __future__ import annotations
 
 import dataclasses
-import math
-import types
 import typing
 from pathlib import Path
 from typing import Any, TypeVar
 
 import yaml
 
+from gnfactor_ros.core.config_loader import build_dataclass
 from gnfactor_ros.paths import config_dir
 
 C = TypeVar('C')
-_SCALARS = (str, int, float, bool)
 
 
 def param(description: str) -> Any:
@@ -63,40 +61,11 @@ def node_defaults(node: str, path: Path | None = None) -> dict[str, Any]:
     return dict(section['ros__parameters'])
 
 
-def _coerce(cls: type, name: str, kind: type, value: Any) -> Any:
-    """The value as the field's type; ints are accepted for floats (`-p rate:=2`); a float
-    must be finite (`.inf` / `.nan` would switch checks such as `value > limit` off)."""
-    where = f'{cls.__name__}.{name}={value!r}'
-    origin = typing.get_origin(kind)
-    if origin in (list, tuple):
-        (item,) = set(typing.get_args(kind)) - {Ellipsis}
-        if not isinstance(value, (list, tuple)):
-            raise ValueError(f'{where}: expected a list of {item.__name__}')
-        return tuple(_coerce(cls, name, item, v) for v in value)
-    if kind is float and isinstance(value, int) and not isinstance(value, bool):
-        return float(value)
-    if kind is float and isinstance(value, float) and not math.isfinite(value):
-        raise ValueError(f'{where}: expected a finite number')
-    if kind in _SCALARS and type(value) is not kind:
-        raise ValueError(f'{where}: expected {kind.__name__}, got {type(value).__name__}')
-    if isinstance(kind, types.UnionType) or kind not in _SCALARS:
-        raise TypeError(f'{where}: unsupported parameter type {kind}')
-    return value
-
-
 def build_config(cls: type[C], values: dict[str, Any]) -> C:
-    """cls(**values) with types coerced, floats finite, then the dataclass's own checks
-    (`__post_init__`); unknown or missing names raise ValueError naming them and the known
-    ones."""
-    kinds = field_types(cls)
-    unknown = sorted(set(values) - set(kinds))
-    missing = sorted(set(kinds) - set(values))
-    if unknown or missing:
-        problems = ([f'unknown parameters {unknown}'] if unknown else []) + (
-            [f'missing {missing}'] if missing else [])
-        raise ValueError(f'{cls.__name__}: {", ".join(problems)} '
-                         f'(known: {", ".join(sorted(kinds))})')
-    return cls(**{name: _coerce(cls, name, kinds[name], values[name]) for name in kinds})
+    """cls(**values) with types coerced (ints are accepted for floats: `-p rate:=2`), floats
+    finite, then the dataclass's own checks (`__post_init__`); unknown or missing names raise
+    ValueError naming them and the known ones (core/config_loader.py)."""
+    return build_dataclass(cls, values, cls.__name__, require_all=True, noun='parameters')
 
 
 def load_node_config(cls: type[C], node: str, overrides: dict[str, Any] | None = None,

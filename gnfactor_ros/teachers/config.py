@@ -14,6 +14,7 @@ from typing import Any, Mapping
 
 import torch
 
+from gnfactor_ros.core.config_loader import build_dataclass
 from gnfactor_ros.core.scene import ConfigError, require
 from gnfactor_ros.teachers.registry import language_backends, teacher_backends
 
@@ -104,25 +105,12 @@ class TeacherConfig:
         _check_device('teacher.device', self.device)
 
 
-def _build(cls: type, section: str, values: Any) -> Any:
-    if not isinstance(values, Mapping):
-        raise ConfigError(f'config section {section!r}: expected a mapping, got {values!r}')
-    known = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(values) - known)
-    if unknown:
-        raise ConfigError(f'unknown key(s) {unknown} in config section {section!r}; '
-                          f'expected some of {sorted(known)}')
-    return dict(values)
-
-
 def language_config_from_dict(values: Mapping[str, Any]) -> LanguageEncoderConfig:
-    """Build a LanguageEncoderConfig from a mapping (YAML), rejecting unknown keys."""
-    return LanguageEncoderConfig(**_build(LanguageEncoderConfig, 'language', values))
+    """Build a LanguageEncoderConfig from a mapping (YAML), rejecting unknown keys by name and
+    values of the wrong type (core/config_loader.py)."""
+    return build_dataclass(LanguageEncoderConfig, values, 'language')
 
 
 def teacher_config_from_dict(values: Mapping[str, Any]) -> TeacherConfig:
     """Build a TeacherConfig from a mapping (YAML), with a nested 'language' section."""
-    kwargs = _build(TeacherConfig, 'teacher', values)
-    if 'language' in kwargs:
-        kwargs['language'] = language_config_from_dict(kwargs['language'])
-    return TeacherConfig(**kwargs)
+    return build_dataclass(TeacherConfig, values, 'teacher')
