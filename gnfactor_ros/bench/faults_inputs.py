@@ -29,12 +29,11 @@ def short_bag() -> Path:
 
 # -- voxel grids ---------------------------------------------------------------------------------
 def _policy_input(msg: object, scene: object) -> object:
-    """What the policy runner does with a grid message before the model (policy_runner.py)."""
+    """What the policy runner does with a grid message before the model (policy_runner.py:
+    decode, then the keyframe pipeline's grid -> keyframe stage checks it)."""
     from gnfactor_ros.data.clouds import cloud_to_grid
-    from gnfactor_ros.core.grid_check import check_grid
-    grid = cloud_to_grid(msg, scene)                                      # (10, N, N, N)
-    check_grid(grid, scene)
-    return grid
+    from gnfactor_ros.suite.keyframe_pipeline import GridToKeyframe
+    return GridToKeyframe.checked(cloud_to_grid(msg, scene), scene)       # (10, N, N, N)
 
 
 def _garbage_message(grid: object, scene: object, field: str, value: float) -> object:
@@ -56,20 +55,21 @@ def _garbage_message(grid: object, scene: object, field: str, value: float) -> o
 def garbage_grids(env: FaultEnv) -> tuple[str, bool]:
     import torch
 
-    from gnfactor_ros.core.camera import CameraIntrinsics, deproject_depth
+    from gnfactor_ros.core.camera import CameraIntrinsics
     from gnfactor_ros.core.scene import SceneConfig
     from gnfactor_ros.core.synthetic_scene import render_tabletop
-    from gnfactor_ros.core.voxelizer import Voxelizer
     from gnfactor_ros.data.clouds import grid_to_cloud
+    from gnfactor_ros.suite.keyframe_pipeline import CloudToGrid, FrameToCloud
     from gnfactor_ros.core.grid_check import check_grid
     from gnfactor_ros.core.rejection import Rejected
     # A small scene of its own (24^3 voxels): the check does not depend on the model config.
     scene = SceneConfig(voxel_size=24, bounds_min=(0.1, -0.3, -0.05),
                         bounds_max=(0.7, 0.3, 0.55))
     frame = render_tabletop(48, 48, seed=0, scene=scene)
-    cloud = deproject_depth(frame.depth, CameraIntrinsics.from_matrix(frame.intrinsics, 48, 48),
-                            frame.camera_to_base, colors=frame.rgb)
-    grid = Voxelizer(scene).voxelize(cloud.points, cloud.colors).grid       # (10, N, N, N)
+    # The good grid is the keyframe pipeline's, as the nodes would build it.
+    cloud = FrameToCloud().deproject(frame.rgb, frame.depth, CameraIntrinsics.from_matrix(
+        frame.intrinsics, 48, 48), frame.camera_to_base)
+    grid = CloudToGrid(scene).voxelize(cloud.points, cloud.colors).grid    # (10, N, N, N)
     i, j, k = (int(v) for v in torch.nonzero(grid[9])[0])                 # an occupied voxel
 
     def edited(channel: int, value: float) -> torch.Tensor:

@@ -1,6 +1,7 @@
 """The `gnfactor bench` suite: each case is timed next to a reference measured in the same run.
 
-- voxelizer: torch scatter implementation vs the plain reference, 128x128 and 640x480 clouds;
+- voxelizer: the keyframe pipeline's cloud -> grid stage (torch scatter) vs the plain
+  reference, on 128x128 and 640x480 clouds of its frame -> cloud stage;
 - attention: fused scaled_dot_product_attention vs einsum attention of the Perceiver's shapes;
 - policy forward (select_action's network pass) at the paper and cpu configs;
 - one training step (forward, backward, LAMB) at both configs;
@@ -18,15 +19,15 @@ from gnfactor_ros.bench.flops import forward_flops
 from gnfactor_ros.bench.motion import bench_motion
 from gnfactor_ros.bench.sim import bench_sim
 from gnfactor_ros.bench.timing import BenchSettings, measure, Row, Timing
-from gnfactor_ros.core.camera import CameraIntrinsics, deproject_depth
+from gnfactor_ros.core.camera import CameraIntrinsics
 from gnfactor_ros.core.synthetic_scene import render_tabletop
-from gnfactor_ros.core.voxelizer import Voxelizer
 from gnfactor_ros.core.voxelizer_reference import reference_voxelize
 from gnfactor_ros.model.attention import Attention
 from gnfactor_ros.model.batch import BatchKey, random_batch
 from gnfactor_ros.model.config import GNFactorConfig, load_config
 from gnfactor_ros.model.lamb import build_optimizer
 from gnfactor_ros.model.policy import GNFactorPolicy, inference_autocast
+from gnfactor_ros.suite.keyframe_pipeline import CloudToGrid, FrameToCloud
 
 LOG = logging.getLogger(__name__)
 CAMERA_HZ = 30.0
@@ -34,16 +35,16 @@ CAMERA_HZ = 30.0
 
 def bench_voxelizer(settings: BenchSettings) -> list[Row]:
     scene = load_config(settings.configs[0]).scene
-    voxelizer = Voxelizer(scene, device=settings.device)
+    frame_to_cloud, cloud_to_grid = FrameToCloud(), CloudToGrid(scene, device=settings.device)
     sizes = ((64, 48),) if settings.quick else ((128, 128), (640, 480))
     rows = []
     for width, height in sizes:
         frame = render_tabletop(width, height, scene=scene)
         intrinsics = CameraIntrinsics.from_matrix(frame.intrinsics, width=width, height=height)
-        cloud = deproject_depth(frame.depth, intrinsics, frame.camera_to_base, colors=frame.rgb)
-        points = torch.as_tensor(cloud.points, device=settings.device)
-        colors = torch.as_tensor(cloud.colors, device=settings.device)
-        fast = measure(lambda: voxelizer.voxelize(points, colors), repeats=settings.repeats)
+        cloud = frame_to_cloud.deproject(frame.rgb, frame.depth, intrinsics, frame.camera_to_base)
+        points = torch.as_tensor(cloud.points, device=settings.device)               # (M, 3)
+        colors = torch.as_tensor(cloud.colors, device=settings.device)               # (M, 3)
+        fast = measure(lambda: cloud_to_grid.voxelize(points, colors), repeats=settings.repeats)
         slow = measure(lambda: reference_voxelize(cloud.points, cloud.colors, scene),
                        repeats=settings.slow_repeats, warmup=0)
         rate = 1.0 / fast.median_s

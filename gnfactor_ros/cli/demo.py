@@ -5,9 +5,10 @@
 2. Expert: the task's scripted keyframes run in the simulated cell through the motion core.
 3. Policy: closed loop in the same episode: front RGB-D -> deprojection with the calibration ->
    voxel grid -> GNFactor (MiniLM instruction tokens) -> keyframe -> linear planner -> the arm,
-   for a few steps; every stage timed. The cpu config runs the shipped checkpoint
-   (models/cpu/gnfactor.pt); --untrained or the paper config run seeded random weights, and the
-   output says so.
+   for a few steps; every stage timed. The three stages are the keyframe pipeline's
+   (suite.keyframe_pipeline), the ones the perception and policy nodes wrap. The cpu config
+   runs the shipped checkpoint (models/cpu/gnfactor.pt); --untrained or the paper config run
+   seeded random weights, and the output says so.
 Writes out/demo/demo.png: the front camera, the voxel grid from above and the best voxels.
 """
 
@@ -17,19 +18,19 @@ import argparse
 import hashlib
 import logging
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from gnfactor_ros.core.camera import deproject_depth
 from gnfactor_ros.core.keyframes import discover_keyframes
-from gnfactor_ros.core.voxelizer import Voxelizer
-from gnfactor_ros.model.batch import PolicyObservation
 from gnfactor_ros.model.checkpoint import load_checkpoint
 from gnfactor_ros.model.config import load_config
 from gnfactor_ros.model.policy import GNFactorPolicy, PRECISIONS
 from gnfactor_ros.paths import share_dir
+from gnfactor_ros.suite.keyframe_pipeline import (InstructionEncoder, KeyframePipeline,
+                                                  language_encoder)
 
 HELP = ('run the main job: replay a shipped bag, the expert and the policy closed loop in the '
         'simulated cell')
@@ -82,20 +83,35 @@ def hashed_language_tokens(instruction: str, num_tokens: int,
     return tokens, mask
 
 
-def encode_instruction(args: argparse.Namespace, instruction: str, num_tokens: int,
-                       dim: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """The instruction's (L, D) tokens and (L,) mask from the chosen encoder."""
+@dataclass(frozen=True)
+class HashedEmbedding:
+    tokens: torch.Tensor                  # (L, D)
+    mask: torch.Tensor                    # (L,) bool
+
+
+class HashedEncoder:
+    """hashed_language_tokens as an encoder the pipeline's grid -> keyframe stage takes."""
+
+    model_name = 'hashed'
+
+    def __init__(self, max_tokens: int, dim: int) -> None:
+        self.max_tokens, self.dim = max_tokens, dim
+
+    def encode(self, text: str) -> HashedEmbedding:
+        return HashedEmbedding(*hashed_language_tokens(text, self.max_tokens, self.dim))
+
+
+def instruction_encoder(args: argparse.Namespace, num_tokens: int,
+                        dim: int) -> InstructionEncoder:
+    """The chosen encoder of (num_tokens, dim) instruction tokens (ValueError: another width)."""
     if args.language == 'hashed':
-        return hashed_language_tokens(instruction, num_tokens, dim)
-    from gnfactor_ros.teachers import build_language_encoder, LanguageEncoderConfig
-    encoder = build_language_encoder(LanguageEncoderConfig(
-        backend=args.language, model=args.language_model, max_tokens=num_tokens))
+        return HashedEncoder(num_tokens, dim)
+    encoder = language_encoder(dim, num_tokens, backend=args.language, model=args.language_model)
     if encoder.dim != dim:
         raise ValueError(f'language encoder {args.language!r} gives {encoder.dim}-d tokens but '
                          f'the model config expects perceiver.lang_dim={dim}: use --language '
                          f"{'minilm' if dim == 384 else 'clip'} (or hashed)")
-    embedding = encoder.encode(instruction)
-    return embedding.tokens, embedding.mask
+    return encoder
 
 
 def replay_shipped_bag(args: argparse.Namespace) -> str:
@@ -172,13 +188,13 @@ def run(args: argparse.Namespace) -> int:
         policy, described = _policy(args, device)
         policy.precision = args.precision
         config = policy.config
-        voxelizer = Voxelizer(config.scene, device=device)
+        pipeline = KeyframePipeline(policy, device=device, encoder=instruction_encoder(
+            args, config.perceiver.lang_tokens, config.perceiver.lang_dim))
         obs = cell.reset(args.task, args.variation, args.seed)
-        tokens, mask = encode_instruction(args, obs.instruction, config.perceiver.lang_tokens,
-                                          config.perceiver.lang_dim)
+        _, mask = pipeline.grid_to_keyframe.tokens(obs.instruction)          # (L,)
         print(f'policy: {described}; instruction "{obs.instruction}" ({args.language}, '
               f'{int(mask.sum())} tokens)')
-        policy.reset()
+        pipeline.reset()
         timings: dict[str, list[float]] = {}
 
         def timed(stage: str, fn):
@@ -191,14 +207,14 @@ def run(args: argparse.Namespace) -> int:
         for step in range(args.steps):
             image = obs.images[front]
             camera = obs.calibration.cameras[front]
-            cloud = timed('deproject', lambda: deproject_depth(
-                image.depth, camera.intrinsics, camera.camera_to_base, colors=image.rgb))
-            voxels = timed('voxelize', lambda: voxelizer.voxelize(cloud.points, cloud.colors))
-            observation = PolicyObservation(
-                grid=voxels.grid, lang_tokens=tokens, lang_mask=mask,
-                gripper_open=obs.gripper_open,
-                finger_positions=tuple(float(f) for f in obs.finger_positions), step=step)
-            prediction = timed('policy', lambda: policy.select_action(observation))
+            # The pipeline's stages one by one (KeyframePipeline.run, timed per stage).
+            cloud = timed('deproject', lambda: pipeline.frame_to_cloud.deproject(
+                image.rgb, image.depth, camera.intrinsics, camera.camera_to_base))
+            voxels = timed('voxelize', lambda: pipeline.cloud_to_grid.voxelize(
+                cloud.points, cloud.colors))                    # grid (10, N, N, N)
+            prediction = timed('policy', lambda: pipeline.grid_to_keyframe.predict(
+                voxels.grid, instruction=obs.instruction, gripper_open=obs.gripper_open,
+                finger_positions=tuple(float(f) for f in obs.finger_positions), step=step))
             if step == 0:
                 _save_figure(args.out / 'demo.png', image.rgb, voxels.grid, prediction,
                              config.scene)

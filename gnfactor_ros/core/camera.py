@@ -73,6 +73,29 @@ class CameraIntrinsics:
 
 
 @dataclass(frozen=True)
+class DepthClip:
+    """The depth readings a cloud keeps: within [min_depth_m, max_depth_m], metres.
+
+    The one home of these numbers: deproject_depth's defaults, the keyframe pipeline's
+    frame -> cloud stage (evaluation, demo, bench, training extraction) and camera_ingest's
+    parameters (config/camera_ingest.yaml, checked equal by a test) all read them from here.
+    Closer readings are the sensor's noise floor, farther ones are beyond any cell.
+    """
+
+    min_depth_m: float = 0.01
+    max_depth_m: float = 10.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.min_depth_m) and math.isfinite(self.max_depth_m)
+                and 0 < self.min_depth_m < self.max_depth_m):
+            raise ValueError(f'min_depth_m={self.min_depth_m}, max_depth_m={self.max_depth_m}:'
+                             ' expected 0 < min < max')
+
+
+DEPTH_CLIP = DepthClip()
+
+
+@dataclass(frozen=True)
 class Deprojection:
     """Points of the valid depth pixels in the base frame, in row-major pixel order.
 
@@ -119,8 +142,10 @@ def depth_from_millimetres(depth_u16: np.ndarray) -> np.ndarray:
 
 
 def deproject_depth(depth: np.ndarray, intrinsics: CameraIntrinsics,
-                    camera_to_base: np.ndarray, *, min_depth: float = 0.01,
-                    max_depth: float = 10.0, colors: np.ndarray | None = None) -> Deprojection:
+                    camera_to_base: np.ndarray, *,
+                    min_depth: float = DEPTH_CLIP.min_depth_m,
+                    max_depth: float = DEPTH_CLIP.max_depth_m,
+                    colors: np.ndarray | None = None) -> Deprojection:
     """Deproject a (H, W) float depth image in metres to base-frame points (M, 3).
 
     camera_to_base maps optical-frame points to the base frame: p_base = R p_cam + t. A pixel

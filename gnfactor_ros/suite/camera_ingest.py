@@ -3,10 +3,11 @@
 message_filters is not available as a wheel, so the approximate-time sync is here: colour and
 depth frames are buffered (a few each); `step()` pairs the NEWEST colour frame that has a depth
 frame within `sync_tolerance_s` and deprojects it with the latest camera_info's K and the
-calibration's camera_to_base. Older colour frames still waiting are superseded and counted as
-'frames_dropped': a slow ingest loses old frames, it never queues them. A colour frame whose
-depth partner can no longer arrive (the depth stream has moved past it) is rejected
-'stamps_apart'.
+calibration's camera_to_base (suite.keyframe_pipeline.FrameToCloud: the stage evaluation runs
+too, with min_depth_m / max_depth_m as its DepthClip). Older colour frames still waiting are
+superseded and counted as 'frames_dropped': a slow ingest loses old frames, it never queues
+them. A colour frame whose depth partner can no longer arrive (the depth stream has moved past
+it) is rejected 'stamps_apart'.
 
 Every message is validated as it arrives and refused with a Rejected cause (counted by the
 node on /diagnostics): wrong_frame, bad_encoding, size_mismatch, empty_depth, nan_depth,
@@ -35,12 +36,12 @@ from pathlib import Path
 
 import numpy as np
 
-from gnfactor_ros.core.camera import (CameraIntrinsics, deproject_depth,
-                                      depth_from_millimetres)
+from gnfactor_ros.core.camera import CameraIntrinsics, DepthClip, depth_from_millimetres
 from gnfactor_ros.data import messages
 from gnfactor_ros.data.calibration import Calibration, CameraCalibration
 from gnfactor_ros.data.clouds import points_to_cloud
 from gnfactor_ros.suite.health import Health
+from gnfactor_ros.suite.keyframe_pipeline import FrameToCloud
 from gnfactor_ros.suite.params import param
 from gnfactor_ros.core.rejection import Rejected
 
@@ -73,9 +74,7 @@ class CameraIngestConfig:
         for name in ('sync_tolerance_s', 'max_future_s', 'max_age_s'):
             if not getattr(self, name) >= 0:
                 raise ValueError(f'{name}={getattr(self, name)}: expected >= 0')
-        if not 0 < self.min_depth_m < self.max_depth_m:
-            raise ValueError(f'min_depth_m={self.min_depth_m}, max_depth_m={self.max_depth_m}:'
-                             ' expected 0 < min < max')
+        DepthClip(self.min_depth_m, self.max_depth_m)          # its checks: 0 < min < max
         if not self.process_period_s > 0:
             raise ValueError(f'process_period_s={self.process_period_s}: expected > 0')
 
@@ -175,6 +174,8 @@ class CameraIngest:
         self.health = health or Health('camera_ingest')
         self.calibration: CameraCalibration | None = None
         self.calibration_source = ''
+        # The keyframe pipeline's frame -> cloud stage, with this node's clip parameters.
+        self.frame_to_cloud = FrameToCloud(DepthClip(config.min_depth_m, config.max_depth_m))
         if config.calibration_file:
             self.calibration = load_calibration(config.calibration_file, config.camera,
                                                 config.frame_id)
@@ -302,10 +303,7 @@ class CameraIngest:
         if self.calibration is None:
             raise Rejected('no_calibration', f'no calibration of camera {self.config.camera!r} '
                            'yet: expected a latched /calibration or a calibration_file')
-        result = deproject_depth(depth.pixels, intrinsics, self.calibration.camera_to_base,
-                                 min_depth=self.config.min_depth_m,
-                                 max_depth=self.config.max_depth_m, colors=colour.pixels)
-        if len(result.points) == 0:
-            raise Rejected('empty_depth', f'frame {colour.stamp_ns} ns: no depth pixel within '
-                           f'[{self.config.min_depth_m}, {self.config.max_depth_m}] m')
+        result = self.frame_to_cloud.deproject(colour.pixels, depth.pixels, intrinsics,
+                                               self.calibration.camera_to_base,
+                                               where=f'frame {colour.stamp_ns} ns')
         return points_to_cloud(result.points, result.colors, colour.stamp_ns, 'base')

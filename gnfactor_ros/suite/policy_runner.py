@@ -16,6 +16,10 @@ no_gripper_state, bad_gripper_state, grid_mismatch (a grid made for other bounds
 policy never acts on garbage (core.grid_check): grid_not_finite, grid_out_of_range,
 grid_out_of_bounds, empty_grid. A refused grid is dropped (a pending request waits for the
 next one); no keyframe comes of it.
+
+The grid -> keyframe computation (grid check, instruction tokens, proprioception, select_action)
+is the keyframe pipeline's GridToKeyframe stage (suite.keyframe_pipeline), the one evaluation
+runs; this class decides when to predict and converts the messages.
 """
 
 from __future__ import annotations
@@ -31,19 +35,17 @@ import torch
 from gnfactor_ros.core.device import resolve_device
 from gnfactor_ros.data import messages, topics
 from gnfactor_ros.data.clouds import cloud_to_grid
-from gnfactor_ros.model.batch import PolicyObservation
 from gnfactor_ros.model.checkpoint import CheckpointError, load_checkpoint, read_checkpoint
 from gnfactor_ros.paths import resolve_package_path
 from gnfactor_ros.model.config import GNFactorConfig, load_config
 from gnfactor_ros.model.policy import GNFactorPolicy, PRECISIONS, PredictedKeyframe
-from gnfactor_ros.core.grid_check import check_grid
 from gnfactor_ros.suite.health import Health
+from gnfactor_ros.suite.keyframe_pipeline import (GridToKeyframe, InstructionEncoder,
+                                                  language_encoder)
 from gnfactor_ros.suite.params import param
 from gnfactor_ros.suite.protocol import KeyframeCommand, StepRequest
 from gnfactor_ros.suite.qmap import qmap_markers
 from gnfactor_ros.core.rejection import Rejected
-from gnfactor_ros.teachers import (build_language_encoder, language_backend_for_width,
-                                   LanguageEncoder, LanguageEncoderConfig)
 
 LOG = logging.getLogger(__name__)
 TRIGGERS = ('step_request', 'every_frame')
@@ -145,7 +147,7 @@ class PolicyRunner:
     """Inputs stored by the node's callbacks; `step(now_ns)` predicts when it should."""
 
     def __init__(self, config: PolicyConfig, health: Health | None = None, *,
-                 language: LanguageEncoder | None = None) -> None:
+                 language: InstructionEncoder | None = None) -> None:
         """language: an already loaded encoder to share (tests); None = build the model's."""
         self.config = config
         self.health = health or Health('policy')
@@ -159,7 +161,10 @@ class PolicyRunner:
             n = self.model.scene.voxel_size
             if config.top_k > n ** 3:
                 raise ValueError(f'top_k={config.top_k}: expected at most N^3 = {n ** 3}')
-            self.language = self._language_encoder(language)
+            p = self.model.perceiver
+            self.language = language if language is not None else language_encoder(
+                p.lang_dim, p.lang_tokens, model=config.language_model, device=str(self.device))
+            self.grid_to_keyframe = GridToKeyframe(self.policy, self.language, top_k=config.top_k)
         except PolicyStartupError:
             raise
         except (ValueError, FileNotFoundError) as error:       # config, device, MissingModel
@@ -178,18 +183,6 @@ class PolicyRunner:
         self._answered: collections.OrderedDict = collections.OrderedDict()
         self._refused: tuple | None = None          # (request, cause) already reported
 
-    def _language_encoder(self, encoder: LanguageEncoder | None) -> LanguageEncoder:
-        p = self.model.perceiver
-        if encoder is None:
-            encoder = build_language_encoder(LanguageEncoderConfig(
-                backend=language_backend_for_width(p.lang_dim), model=self.config.language_model,
-                max_tokens=p.lang_tokens, device=str(self.device)))
-        if encoder.dim != p.lang_dim or encoder.max_tokens != p.lang_tokens:
-            raise ValueError(f'language encoder {encoder.model_name!r} gives {encoder.max_tokens}'
-                             f' x {encoder.dim} tokens: the model expects perceiver.lang_tokens'
-                             f' x lang_dim = {p.lang_tokens} x {p.lang_dim}')
-        return encoder
-
     # -- inputs ------------------------------------------------------------------------------
     def on_instruction(self, msg: object) -> None:
         text = msg.data.strip()
@@ -204,11 +197,11 @@ class PolicyRunner:
                            f'checkpoint was trained on ({len(self.known)} known, e.g. '
                            f'{self.known[0]!r}); set accept_unknown_instructions to try it '
                            f'(keeping {self.instruction!r})')
-        embedding = self.language.encode(text)       # cached per instruction by the encoder
-        self.instruction, self._tokens = text, (embedding.tokens, embedding.mask)
+        self._tokens = self.grid_to_keyframe.tokens(text)      # encoded once per instruction
+        self.instruction = text
         self._episode += 1
         self._frame_step = 0
-        LOG.info('instruction %r (%d tokens)', text, int(embedding.mask.sum()))
+        LOG.info('instruction %r (%d tokens)', text, int(self._tokens[1].sum()))
 
     def on_gripper(self, msg: object) -> None:
         names = list(msg.name)
@@ -233,7 +226,7 @@ class PolicyRunner:
             self.health.count('repeated_requests')
             return
         if request.episode != self._request_episode:
-            self.policy.reset()                       # a new episode
+            self.grid_to_keyframe.reset()             # a new episode
             self._request_episode = request.episode
         if self._pending is not None:
             self.health.count('requests_superseded')
@@ -301,14 +294,12 @@ class PolicyRunner:
         start = time.perf_counter()
         stamp = messages.stamp_ns(grid_msg)
         grid = cloud_to_grid(grid_msg, self.model.scene)                      # (10, N, N, N)
-        check_grid(grid, self.model.scene)        # the model turns anything into a keyframe
-        grid = grid.to(self.device)
         decoded = time.perf_counter()
-        tokens, mask = self._tokens
         gripper_open, fingers = self._gripper
-        prediction = self.policy.select_action(PolicyObservation(
-            grid=grid, lang_tokens=tokens, lang_mask=mask, gripper_open=gripper_open,
-            finger_positions=fingers, step=step), top_k=self.config.top_k)
+        # check_grid (the model turns anything into a keyframe), tokens, select_action.
+        prediction = self.grid_to_keyframe.predict(
+            grid, instruction=self.instruction, gripper_open=gripper_open,
+            finger_positions=fingers, step=step)
         self.health.latency('decode_grid', decoded - start)
         self.health.latency('predict', time.perf_counter() - decoded)
         self.health.latency('end_to_end', max(0, now_ns - stamp) / 1e9

@@ -3,7 +3,8 @@
 The scene bounds, voxel count and channel order come from the model config (`model_config`:
 'cpu', 'paper' or a YAML path), the one the policy runs, so the grid always fits the model. The
 node keeps only the latest cloud; a cloud superseded before it was voxelized counts as
-'frames_dropped'.
+'frames_dropped'. The voxelization is the keyframe pipeline's CloudToGrid stage
+(suite.keyframe_pipeline), the one evaluation runs; this class only converts the messages.
 """
 
 from __future__ import annotations
@@ -13,11 +14,11 @@ from dataclasses import dataclass
 
 from gnfactor_ros.core.device import resolve_device
 from gnfactor_ros.core.scene import SceneConfig
-from gnfactor_ros.core.voxelizer import Voxelizer
 from gnfactor_ros.data import messages
 from gnfactor_ros.data.clouds import cloud_to_points, grid_to_cloud
 from gnfactor_ros.model.config import load_config
 from gnfactor_ros.suite.health import Health
+from gnfactor_ros.suite.keyframe_pipeline import CloudToGrid
 from gnfactor_ros.suite.params import param
 from gnfactor_ros.core.rejection import Rejected
 
@@ -42,7 +43,7 @@ class VoxelizerStage:
         self.config = config
         self.health = health or Health('voxelizer')
         self.scene: SceneConfig = load_config(config.model_config).scene
-        self.voxelizer = Voxelizer(self.scene, device=resolve_device(config.device))
+        self.cloud_to_grid = CloudToGrid(self.scene, device=resolve_device(config.device))
         self._latest: object | None = None
 
     def on_cloud(self, msg: object) -> None:
@@ -62,11 +63,8 @@ class VoxelizerStage:
             raise Rejected('bad_frame', f'cloud frame_id {msg.header.frame_id!r}: expected '
                            '"base" (camera_ingest deprojects into the robot base frame)')
         start = time.perf_counter()
-        points, colors = cloud_to_points(msg)
-        try:
-            voxels = self.voxelizer.voxelize(points, colors)
-        except ValueError as error:
-            raise Rejected('bad_cloud', str(error)) from None
+        points, colors = cloud_to_points(msg)                    # (M, 3) float32, (M, 3) uint8
+        voxels = self.cloud_to_grid.voxelize(points, colors)     # Rejected 'bad_cloud'
         grid = grid_to_cloud(voxels.grid, self.scene, messages.stamp_ns(msg), 'base')
         self.health.latency('voxelize', time.perf_counter() - start)
         self.health.count('grids')

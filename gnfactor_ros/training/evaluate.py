@@ -24,19 +24,16 @@ import torch
 from tqdm import tqdm
 
 from gnfactor_ros.core.action_coding import ActionCoder, ContinuousAction
-from gnfactor_ros.core.camera import deproject_depth, depth_from_millimetres
-from gnfactor_ros.core.voxelizer import Voxelizer
-from gnfactor_ros.data.calibration import CameraCalibration
-from gnfactor_ros.model.batch import PolicyObservation
+from gnfactor_ros.core.camera import depth_from_millimetres
 from gnfactor_ros.model.policy import GNFactorPolicy
 from gnfactor_ros.sim.cell import Observation, SimCell
 from gnfactor_ros.sim.tasks import task_class
+from gnfactor_ros.suite.keyframe_pipeline import KeyframePipeline, KeyframeQuery, language_encoder
 from gnfactor_ros.training.eval_report import EpisodeRecord, EvalResults, FORCED_CONTACT_M
 
 LOG = logging.getLogger(__name__)
 EVAL_SEED_BASE = 100_000
 IDLE_STEP_S = 1.0                     # what a do-nothing step lets pass (about one keyframe move)
-_LANGUAGE: dict[tuple[str, int], object] = {}      # (backend, max_tokens) -> encoder
 
 
 def episode_seed(seed: int, episode: int) -> int:
@@ -53,20 +50,6 @@ class EvalPolicy(Protocol):
     def reset(self, instruction: str) -> None: ...
 
     def act(self, observation: Observation, step: int) -> ContinuousAction | None: ...
-
-
-@dataclass(frozen=True)
-class KeyframeQuery:
-    """One keyframe step's input, from the cell or from a bag (front camera, metres)."""
-
-    rgb: np.ndarray                       # (H, W, 3) uint8
-    depth_m: np.ndarray                   # (H, W) float metres, 0 = invalid
-    camera: CameraCalibration
-    instruction: str
-    gripper_open: bool
-    finger_positions: tuple[float, float]
-    step: int
-    bag: str = ''                         # offline only: the bag and its step index
 
 
 class DoNothingPolicy:
@@ -101,19 +84,13 @@ class ScriptedExpertPolicy:
         return self._keyframes[step] if step < len(self._keyframes) else None
 
 
-def language_encoder(dim: int, max_tokens: int):
-    """The instruction encoder whose width matches perceiver.lang_dim (cached per process)."""
-    from gnfactor_ros.teachers import (build_language_encoder, language_backend_for_width,
-                                       LanguageEncoderConfig)
-    key = (language_backend_for_width(dim), max_tokens)
-    if key not in _LANGUAGE:
-        _LANGUAGE[key] = build_language_encoder(LanguageEncoderConfig(
-            backend=key[0], max_tokens=max_tokens))
-    return _LANGUAGE[key]
-
-
 class CheckpointPolicy:
-    """A GNFactor policy (checkpoint file or in-memory) acting on the front RGB-D camera."""
+    """A GNFactor policy (checkpoint file or in-memory) acting on the front RGB-D camera.
+
+    It acts through the keyframe pipeline (suite.keyframe_pipeline), the stages the camera_ingest,
+    voxelizer and policy nodes wrap: evaluation scores the code the cell runs, depth clip and
+    grid check included.
+    """
 
     needs_images = True
 
@@ -130,32 +107,19 @@ class CheckpointPolicy:
         self.policy.precision = precision              # validated by the policy
         self.config = self.policy.config
         self.camera = camera
-        self.voxelizer = Voxelizer(self.config.scene, device=self.device)
         perceiver = self.config.perceiver
-        self.encoder = language_encoder(perceiver.lang_dim, perceiver.lang_tokens)
-        self._tokens: dict[str, tuple[torch.Tensor, torch.Tensor]] = {}
+        self.pipeline = KeyframePipeline(
+            self.policy, encoder=language_encoder(perceiver.lang_dim, perceiver.lang_tokens),
+            device=self.device)
         self._instruction = ''
-
-    def _language(self, instruction: str) -> tuple[torch.Tensor, torch.Tensor]:
-        if instruction not in self._tokens:
-            embedding = self.encoder.encode(instruction)
-            self._tokens[instruction] = (embedding.tokens, embedding.mask)    # (L, D), (L,)
-        return self._tokens[instruction]
 
     def reset(self, instruction: str) -> None:
         self._instruction = instruction
-        self.policy.reset()
+        self.pipeline.reset()
 
     def predict(self, query: KeyframeQuery) -> ContinuousAction:
-        """One keyframe: deproject, voxelize over the model's scene, select_action."""
-        cloud = deproject_depth(query.depth_m, query.camera.intrinsics,
-                                query.camera.camera_to_base, colors=query.rgb)
-        voxels = self.voxelizer.voxelize(cloud.points, cloud.colors)
-        tokens, mask = self._language(query.instruction)
-        prediction = self.policy.select_action(PolicyObservation(
-            grid=voxels.grid, lang_tokens=tokens, lang_mask=mask,
-            gripper_open=query.gripper_open, finger_positions=query.finger_positions,
-            step=query.step))
+        """One keyframe: the pipeline's deprojection, voxelization and select_action."""
+        prediction = self.pipeline.predict(query)
         return ContinuousAction(prediction.position, prediction.quaternion_xyzw,
                                 prediction.gripper_open, prediction.ignore_collision)
 

@@ -12,6 +12,11 @@ With DatasetConfig.demo_stride = n > 0 (PerAct's demo augmentation), every n-th 
 after a step's first frame and before its keyframe is a sample too: the observation of that
 frame, the step's keyframe as the target, no target views (the field's views exist at rest
 frames only). Their ids add the frame: '<bag>-<step>-f<frame>'.
+
+The front cloud is the keyframe pipeline's frame -> cloud stage (suite.keyframe_pipeline) with
+the default DepthClip, the deprojection the cell's camera_ingest and the evaluation run; a frame
+with no depth left is kept as an empty sample (allow_empty), as before, so the cached samples
+and the manifest do not change.
 """
 
 from __future__ import annotations
@@ -23,10 +28,11 @@ from typing import Iterator
 import numpy as np
 import yaml
 
-from gnfactor_ros.core.camera import deproject_depth, depth_from_millimetres
+from gnfactor_ros.core.camera import depth_from_millimetres
 from gnfactor_ros.data import messages, topics
 from gnfactor_ros.data.bag_reader import bag_topics, load_episode, read_messages
 from gnfactor_ros.data.demo_steps import demo_episode
+from gnfactor_ros.suite.keyframe_pipeline import FrameToCloud
 from gnfactor_ros.teachers import Teacher, TeacherView, precompute_features
 
 LOG = logging.getLogger(__name__)
@@ -122,6 +128,7 @@ def extract_bag(path: Path, name: str, config, teacher: Teacher,
     needs_segmentation = teacher.needs_segmentation
     instruction = demo.instruction if teacher.uses_instruction else ''
     front = calibration.cameras[policy]
+    frame_to_cloud = FrameToCloud()
     pending: list[tuple[dict, dict]] = []
     views: list[TeacherView] = []
     skipped = 0
@@ -129,8 +136,9 @@ def extract_bag(path: Path, name: str, config, teacher: Teacher,
         demo_step = demo.steps[step]
         at = images[stamp]
         rgb = messages.image_array(at[topics.color_topic(policy)])
-        cloud = deproject_depth(_depth_metres(at[topics.depth_topic(policy)]), front.intrinsics,
-                                front.camera_to_base, colors=rgb)
+        cloud = frame_to_cloud.deproject(rgb, _depth_metres(at[topics.depth_topic(policy)]),
+                                         front.intrinsics, front.camera_to_base,
+                                         allow_empty=True)        # points (M, 3), colors (M, 3)
         available = []
         for cam in cameras if not augmented else ():
             if topics.color_topic(cam) not in at or topics.color_info_topic(cam) not in at \
