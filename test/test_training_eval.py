@@ -10,6 +10,7 @@ import yaml
 
 from gnfactor_ros.cli import eval as eval_cli
 from gnfactor_ros.core.action_coding import ContinuousAction
+from gnfactor_ros.core.rejection import Rejected
 from gnfactor_ros.core.rotation import quaternion_multiply
 from gnfactor_ros.model.checkpoint import save_checkpoint
 from gnfactor_ros.model.config import load_config
@@ -89,6 +90,24 @@ def test_refused_plans_are_wasted_steps(cell):
     record = results.records[0]
     assert (record.success, record.steps, record.refusals) == (False, 3, 3)
     assert all(reason for reason in record.refusal_reasons)
+
+
+class _RefusesEveryGrid:
+    """What CheckpointPolicy does with a grid the policy node would refuse."""
+
+    def reset(self, instruction):
+        self.instruction = instruction
+
+    def act(self, observation, step):
+        raise Rejected('empty_grid', 'no occupied voxel')
+
+
+def test_a_refused_grid_is_a_wasted_step_not_a_crash(cell):
+    results = evaluate(lambda _: _RefusesEveryGrid(), tasks=['push_button'],
+                       episodes_per_task=1, seeds=(0,), max_steps=2, progress=False, cell=cell)
+    record = results.records[0]
+    assert (record.success, record.steps) == (False, 2)
+    assert list(record.refusal_reasons) == ['policy_empty_grid'] * 2
 
 
 class _ThroughTheCabinet(ScriptedExpertPolicy):

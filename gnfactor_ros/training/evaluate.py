@@ -25,6 +25,7 @@ from tqdm import tqdm
 
 from gnfactor_ros.core.action_coding import ActionCoder, ContinuousAction
 from gnfactor_ros.core.camera import depth_from_millimetres
+from gnfactor_ros.core.rejection import Rejected
 from gnfactor_ros.model.policy import GNFactorPolicy
 from gnfactor_ros.sim.cell import Observation, SimCell
 from gnfactor_ros.sim.tasks import task_class
@@ -158,7 +159,13 @@ def run_episode(cell: SimCell, policy: EvalPolicy, task: str, variation: int, se
     refusals: list[str] = []
     deepest = 0.0
     for step in range(max_steps):
-        action = policy.act(observation, step)
+        try:
+            action = policy.act(observation, step)
+        except Rejected as refused:
+            # What the policy node does with a grid it refuses (empty, out of range): no
+            # keyframe, the step is wasted, the next observation is tried.
+            refusals.append(f'policy_{refused.cause}')
+            action = None
         if action is None:
             observation = cell.idle(IDLE_STEP_S)
         else:
