@@ -150,8 +150,32 @@ def bench_training_step(settings: BenchSettings) -> list[Row]:
                         timings[True], 'PerAct baseline (no field)', timings[False],
                         'speed-up < 1 = cost of the neural field'))
         if name == 'cpu':
-            rows.append(_translation_head_row(config, settings))
+            rows += [_translation_head_row(config, settings), _readout_row(config, settings)]
     return rows
+
+
+def _readout_row(config: GNFactorConfig, settings: BenchSettings) -> Row:
+    """The heads' read-out (max, spatial softmax, target voxel) forward + backward: the fused
+    autograd function vs the three autograd ops it replaced (same values and gradients)."""
+    from gnfactor_ros.model.heads import SPATIAL_SOFTMAX_TEMPERATURE, spatial_softmax_3d
+    from gnfactor_ros.model.volume_pool import volume_readout
+    n, batch = config.scene.voxel_size, config.optim.batch_size
+    channels = config.encoder.out_channels + config.perceiver.out_channels
+    volume = torch.randn(batch, channels, n, n, n, requires_grad=True)
+    target = torch.randint(0, n, (batch, 3))
+    x, y, z = target.unbind(dim=1)
+
+    def fused() -> None:
+        volume_readout(volume, target, SPATIAL_SOFTMAX_TEMPERATURE).sum().backward()
+
+    def three_ops() -> None:
+        torch.cat([volume.amax(dim=(2, 3, 4)), spatial_softmax_3d(volume),
+                   volume[torch.arange(batch), :, x, y, z]], dim=1).sum().backward()
+    return Row('training step', f'{config.name} heads read-out forward + backward (batch '
+               f'{batch}, {channels} x {n}^3)', measure(fused, repeats=settings.repeats),
+               'max + spatial softmax + gather as autograd ops (previous)',
+               measure(three_ops, repeats=settings.repeats),
+               'one in-place gradient volume instead of four')
 
 
 def _slice_autograd_tap_sum(taps: torch.Tensor) -> torch.Tensor:
