@@ -69,8 +69,8 @@ heads:
   action_features: local        # rotation/gripper/collision also read the target voxel + proprio
 loss:
   action_weight: 1.0
-  # The field's share of the gradient into the volume (train_log.csv field_grad_share): 26%
-  # median over the shipped 5000-step run, 13-39% (10th-90th percentile); 0.7% at 0.1.
+  # The field's share of the gradient into the volume (train_log.csv field_grad_share): 27%
+  # median over the shipped 5000-step run, 8-55% (10th-90th percentile); 0.7% at 0.1.
   lambda_recon: 3.0
   lambda_feat: 1.0
   standardize_features: true    # teacher features standardized per channel (checkpoint stats)
