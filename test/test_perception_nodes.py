@@ -100,11 +100,14 @@ def test_bag_frame_to_keyframe_with_bad_messages_in_between(tmp_path):
         markers = wait_for(lambda: probe.messages(protocol.QMAP_MARKERS), 5, 'Q-map markers')
         assert markers[-1].markers[0].type == 6 and len(markers[-1].markers[0].points) == 20
 
-        policy_status = [diagnostic_values(m).get('gnfactor_ros: policy')
-                         for m in probe.messages(protocol.DIAGNOSTICS)]
-        # The default config runs the shipped checkpoint, and says which.
-        assert any(v and v.get('untrained') == 'false' and v.get('checkpoint', '').endswith(
-            'models/cpu/gnfactor.pt') for v in policy_status)
+        def says_shipped_checkpoint() -> bool:
+            statuses = [diagnostic_values(m).get('gnfactor_ros: policy')
+                        for m in probe.messages(protocol.DIAGNOSTICS)]
+            return any(v and v.get('untrained') == 'false' and v.get('checkpoint', '').endswith(
+                'models/cpu/gnfactor.pt') for v in statuses)
+        # The default config runs the shipped checkpoint, and says which on its next
+        # diagnostics (periodic: under load the first may come after the keyframe).
+        wait_for(says_shipped_checkpoint, 15, 'policy diagnostics naming the checkpoint', nodes)
         refused.process.wait(30)
         assert refused.poll() == 1 and str(missing) in refused.output()
 
