@@ -3,11 +3,11 @@
 linear_motion_executor:
   ros__parameters:
     motion_config: xarm7          # config/xarm7.yaml: limits, TCP, IK, path, timing, gripper
-    # Keyframes outside this box (m, base frame) are rejected before planning: the policy's
-    # scene bounds (config/model_cpu.yaml scene). The planner refuses targets outside its own
-    # (smaller) workspace box of config/xarm7.yaml with reason outside_workspace.
-    workspace_min: [0.12, -0.32, -0.04]
-    workspace_max: [0.76, 0.32, 0.56]
+    # The policy's model config, the scene's one home: keyframes outside where that policy can
+    # put them (its scene bounds cut by its keyframe box) are rejected before planning. The
+    # arm's own limits are motion_config's (workspace box, collision margins), stated once.
+    # Give the voxelizer, the policy and this node the same one (gnfactor launch checks).
+    model_config: cpu
     stale_after_s: 0.25           # joint states arrive at 100 Hz: 25 missed ones are stale
     # Trajectories are stamped to start this far ahead: a few DDS latencies under load (13 ms
     # measured unloaded), so the arm receives one before its start and begins exactly then

@@ -231,10 +231,36 @@ def test_an_arm_that_does_not_follow_times_out(planner):
     assert loop.t - 100.0 >= loop.trajectories[0].duration + 0.5
 
 
-def test_the_config_rejects_a_bad_workspace():
-    with pytest.raises(ValueError, match='workspace_min'):
-        load_node_config(ExecutorConfig, 'linear_motion_executor',
-                         {'workspace_min': [0.9, 0.0, 0.0]})
+def test_the_keyframe_box_is_the_model_configs_and_a_missing_one_stops_start_up(planner):
+    from gnfactor_ros.model.config import load_config
+    from gnfactor_ros.motion.config import load_motion_config
+    from gnfactor_ros.suite.executor import outside_arm_workspace
+    scene = load_config('cpu').scene
+    executor = Loop(planner).executor
+    # The scene bounds cut by the keyframe box: where the cpu policy can put a keyframe.
+    assert executor.box_min.tolist() == [0.15, -0.32, 0.02]
+    assert executor.box_max.tolist() == [0.70, 0.32, 0.56]
+    for axis in range(3):
+        assert executor.box_min[axis] == max(scene.bounds_min[axis], scene.keyframe_min[axis])
+        assert executor.box_max[axis] == min(scene.bounds_max[axis], scene.keyframe_max[axis])
+    # ... and that lies inside the arm's own workspace (config/xarm7.yaml), so the planner's
+    # box never refuses a keyframe the policy may choose; the paper config's RLBench box does not.
+    assert outside_arm_workspace(executor, load_motion_config('xarm7')) == ''
+    paper = MotionExecutor(load_node_config(ExecutorConfig, 'linear_motion_executor',
+                                            {'model_config': 'paper'}), planner)
+    assert 'z max 1.6 > 0.7' in outside_arm_workspace(paper, load_motion_config('xarm7'))
+    with pytest.raises(ValueError, match="model config 'moon' not found"):
+        MotionExecutor(load_node_config(ExecutorConfig, 'linear_motion_executor',
+                                        {'model_config': 'moon'}), planner)
+
+
+def test_a_keyframe_just_outside_the_keyframe_box_is_rejected_before_planning(planner):
+    loop = Loop(planner)
+    inside = keyframe(planner, [0.4, 0.0, 0.56], episode=0, step=0)
+    above = keyframe(planner, [0.4, 0.0, 0.5601], episode=0, step=1)
+    assert loop.keyframe(above).status.reason == 'outside_workspace'
+    out = loop.keyframe(inside)
+    assert out.status.reason != 'outside_workspace'
 
 
 # -- episodes -------------------------------------------------------------------------------------

@@ -79,8 +79,8 @@ def _cloud_msg(msgs, ingest=None):
     return ingest.step()
 
 
-def _through_cdr(msg):
-    return messages.deserialize(messages.serialize(msg), clouds.POINT_CLOUD2)
+def _through_cdr(msg, msgtype=clouds.POINT_CLOUD2):
+    return messages.deserialize(messages.serialize(msg), msgtype)
 
 
 def test_message_path_through_the_nodes_equals_the_direct_path(frame, runner, language):
@@ -97,6 +97,7 @@ def test_message_path_through_the_nodes_equals_the_direct_path(frame, runner, la
     voxelizer = VoxelizerStage(load_node_config(VoxelizerConfig, 'voxelizer',
                                                 {'model_config': 'cpu'}))
     grid_msg = _through_cdr(voxelizer.voxelize(cloud_msg))
+    runner.on_scene(_through_cdr(voxelizer.scene_msg(), messages.STRING))   # the latched scene
     assert torch.equal(clouds.cloud_to_grid(grid_msg, CPU.scene), direct.voxels.grid)
     assert voxelizer.health.counts['points_out_of_bounds'] == direct.voxels.num_out_of_bounds
     runner.on_instruction(messages.string(INSTRUCTION))

@@ -40,8 +40,11 @@ def test_overrides_apply_and_bad_ones_name_the_problem():
     ('replay', 'policy.top_kk=5',
      r"node policy: PolicyConfig: unknown parameters \['top_kk'\] \(known: .*top_k,"),
     ('sim', 'linear_motion_executor.stale_after_s=.inf', 'stale_after_s=inf: expected a finite'),
-    ('sim', 'linear_motion_executor.workspace_min=[.nan,-0.5,0.0]',
-     r'workspace_min\[0\]=nan: expected a finite'),
+    ('sim', 'linear_motion_executor.goal_tolerance_rad=[.nan]',
+     r'goal_tolerance_rad=\[nan\]: expected float'),
+    ('sim', 'linear_motion_executor.model_config=paper',
+     r"model_config differs between voxelizer='cpu', policy='cpu', "
+     r"linear_motion_executor='paper'"),
     ('real', 'linear_motion_executor.monitor_hz=0', r'monitor_hz=0.0: expected > 0'),
     ('replay', 'bag_play.rate=fast', r"rate='fast': expected float"),
     ('replay', 'policy.top_k=[1,', r"--set 'policy.top_k=\[1,': value '\[1,' is not valid YAML"),

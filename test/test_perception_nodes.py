@@ -104,9 +104,11 @@ def test_bag_frame_to_keyframe_with_bad_messages_in_between(tmp_path):
             statuses = [diagnostic_values(m).get('gnfactor_ros: policy')
                         for m in probe.messages(protocol.DIAGNOSTICS)]
             return any(v and v.get('untrained') == 'false' and v.get('checkpoint', '').endswith(
-                'models/cpu/gnfactor.pt') for v in statuses)
+                'models/cpu/gnfactor.pt') and v.get('voxel_scene') == 'matches the checkpoint'
+                for v in statuses)
         # The default config runs the shipped checkpoint, and says which on its next
-        # diagnostics (periodic: under load the first may come after the keyframe).
+        # diagnostics (periodic: under load the first may come after the keyframe), and that
+        # the voxelizer's latched scene matched it.
         wait_for(says_shipped_checkpoint, 15, 'policy diagnostics naming the checkpoint', nodes)
         refused.process.wait(30)
         assert refused.poll() == 1 and str(missing) in refused.output()
@@ -172,6 +174,9 @@ def test_the_policy_node_refuses_garbage_grids_and_keeps_working(tmp_path):
         probe.subscribe(protocol.DIAGNOSTICS, DIAGNOSTIC_ARRAY, qos.STATE)
         grids = probe.publisher(protocol.VOXEL_GRID, clouds.POINT_CLOUD2, qos.SENSOR)
         gripper = probe.publisher(topics.GRIPPER_STATES, messages.JOINT_STATE, qos.STATE)
+        # A voxelizer of the paper config first: the policy (cpu) must refuse its grids.
+        voxel_scene = probe.publisher(protocol.VOXEL_SCENE, messages.STRING, qos.LATCHED)
+        voxel_scene(messages.string(clouds.scene_text(load_config('paper').scene)))
         probe.publisher(topics.INSTRUCTION, messages.STRING, qos.LATCHED)(
             messages.string('push the red button'))
         probe.publisher(protocol.STEP_REQUEST, messages.STRING, qos.LATCHED)(
@@ -191,13 +196,16 @@ def test_the_policy_node_refuses_garbage_grids_and_keeps_working(tmp_path):
                 if field == 'empty':
                     return clouds.grid_to_cloud(torch.zeros_like(grid), scene, stamp)
                 msg = clouds.grid_to_cloud(grid, scene, stamp)
+                if field == 'good':
+                    return msg
                 records = np.frombuffer(bytes(msg.data), dtype=clouds._structured(
                     clouds.GRID_FIELDS)).copy()
                 records[field][0] = value
                 msg.data = np.frombuffer(records.tobytes(), dtype=np.uint8)
                 return msg
             return build
-        for field, value, cause in (('z', np.nan, 'grid_not_finite'),
+        for field, value, cause in (('good', None, 'scene_mismatch'),
+                                    ('z', np.nan, 'grid_not_finite'),
                                     ('r', 5.0, 'grid_out_of_range'),
                                     ('x', 1e6, 'grid_out_of_bounds'),
                                     ('empty', None, 'empty_grid')):
@@ -207,6 +215,8 @@ def test_the_policy_node_refuses_garbage_grids_and_keeps_working(tmp_path):
                 send(garbage(field, value))             # best effort: resend until counted
                 return False
             wait_for(counted, 60, f'policy to reject [{cause}] on /diagnostics', (policy,))
+            if cause == 'scene_mismatch':          # the right voxelizer: its grids are read
+                voxel_scene(messages.string(clouds.scene_text(scene)))
         assert keyframes == [], 'a garbage grid became a keyframe'
         assert policy.poll() is None
 

@@ -1,6 +1,7 @@
 """The policy node's logic: start-up checks, the step protocol, refusals, outputs, no rendering."""
 
 import dataclasses
+import json
 import logging
 from pathlib import Path
 
@@ -50,7 +51,13 @@ def _gripper(drive=0.0, fingers=(0.04, 0.04)):
     return messages.joint_state(topics.GRIPPER_JOINTS, np.array([drive, *fingers]), None, 0)
 
 
+def _scene_msg(scene=CPU.scene):
+    """What the voxelizer of `scene` latches on /gnfactor/voxel_scene."""
+    return messages.string(clouds.scene_text(scene))
+
+
 def _ready(runner, instruction='push the red button'):
+    runner.on_scene(_scene_msg())
     runner.on_instruction(messages.string(instruction))
     runner.on_gripper(_gripper())
 
@@ -117,7 +124,63 @@ def test_trained_checkpoint_acts_without_the_neural_field(tmp_path, language, mo
 
 @pytest.fixture(scope='module')
 def runner_factory(language):
-    return lambda **overrides: PolicyRunner(_config(**overrides), language=language)
+    """Runners that have the voxelizer's matching scene already (scene=False: not yet)."""
+    def build(scene=True, **overrides):
+        runner = PolicyRunner(_config(**overrides), language=language)
+        if scene:
+            runner.on_scene(_scene_msg())
+        return runner
+    return build
+
+
+def test_grids_are_used_only_while_the_voxelizers_scene_is_the_checkpoints(runner_factory):
+    runner = runner_factory(scene=False)
+    runner.on_instruction(messages.string('push the red button'))
+    runner.on_gripper(_gripper())
+    runner.on_step_request(StepRequest(0, 0, 5).to_msg())
+    assert runner.health.info['voxel_scene'] == 'none yet'
+    runner.on_grid(_grid_msg(10))
+    with pytest.raises(Rejected, match='/gnfactor/voxel_scene') as error:
+        runner.step(10)                                   # no scene yet: the grid is not read
+    assert error.value.cause == 'no_scene'
+    paper = load_config('paper').scene
+    with pytest.raises(Rejected, match=r'voxel_size 100 vs 40; bounds_min \[-0.3, -0.5, 0.6\] '
+                                       r'vs \[0.12, -0.32, -0.04\]') as error:
+        runner.on_scene(_scene_msg(paper))
+    assert error.value.cause == 'scene_mismatch'
+    assert runner.health.info['voxel_scene'].startswith('MISMATCH voxel_size 100 vs 40')
+    runner.on_grid(_grid_msg(20))          # a grid that would fit the checkpoint: refused too
+    with pytest.raises(Rejected, match='give both nodes the same model_config') as error:
+        runner.step(20)
+    assert error.value.cause == 'scene_mismatch'
+    order = dataclasses.replace(CPU.scene, channel_order='gnfactor')
+    with pytest.raises(Rejected, match="channel_order gnfactor vs peract"):
+        runner.on_scene(_scene_msg(order))
+    for text in ('{"voxel_size": 40}', 'not json', '[1, 2]'):
+        with pytest.raises(Rejected, match='expected a JSON object with exactly the keys') \
+                as error:
+            runner.on_scene(messages.string(text))
+        assert error.value.cause == 'bad_scene'
+    runner.on_grid(_grid_msg(30))
+    with pytest.raises(Rejected) as error:
+        runner.step(30)
+    assert error.value.cause == 'bad_scene'
+    runner.on_scene(_scene_msg())                         # the right voxelizer (re)starts
+    assert runner.health.info['voxel_scene'] == 'matches the checkpoint'
+    runner.on_grid(_grid_msg(40))
+    assert runner.step(40).keyframe.source_stamp_ns == 40
+
+
+def test_the_scene_text_round_trips_the_grid_contract_only():
+    text = clouds.scene_text(CPU.scene)
+    assert json.loads(text) == {'voxel_size': 40, 'bounds_min': [0.12, -0.32, -0.04],
+                                'bounds_max': [0.76, 0.32, 0.56], 'channel_order': 'peract'}
+    assert clouds.scene_difference(text, CPU.scene) == []
+    # The keyframe box is the policy's own choice among the voxels, not part of the grid.
+    wider = dataclasses.replace(CPU.scene, keyframe_min=None, keyframe_max=None)
+    assert clouds.scene_difference(text, wider) == []
+    finer = dataclasses.replace(CPU.scene, voxel_size=41)
+    assert clouds.scene_difference(text, finer) == ['voxel_size 40 vs 41']
 
 
 def test_step_requests_are_answered_once_with_the_first_grid_after(runner_factory):

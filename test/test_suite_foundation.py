@@ -80,9 +80,6 @@ def test_load_node_config_refuses_unknown_or_non_finite_overrides_of_a_node(tmp_
     with pytest.raises(ValueError, match='stale_after_s=inf: expected a finite number'):
         load_node_config(ExecutorConfig, 'linear_motion_executor',
                          {'stale_after_s': float('inf')})
-    with pytest.raises(ValueError, match=r'workspace_min\[0\]=nan: expected a finite number'):
-        load_node_config(ExecutorConfig, 'linear_motion_executor',
-                         {'workspace_min': [float('nan'), 0.0, 0.0]})
     with pytest.raises(ValueError, match='monitor_hz=0.0: expected > 0'):     # __post_init__
         load_node_config(ExecutorConfig, 'linear_motion_executor', {'monitor_hz': 0})
     path = tmp_path / 'linear_motion_executor.yaml'

@@ -66,6 +66,14 @@ class SceneConfig:
         lo, hi, n = self.bounds_min, self.bounds_max, self.voxel_size
         return ((hi[0] - lo[0]) / n, (hi[1] - lo[1]) / n, (hi[2] - lo[2]) / n)
 
+    def keyframe_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """(min (3,), max (3,)) metres: where this scene's policy can put a keyframe, the
+        bounds cut by the keyframe box (voxel centres lie inside both)."""
+        lo, hi = np.array(self.bounds_min, float), np.array(self.bounds_max, float)
+        if self.keyframe_min is None:
+            return lo, hi
+        return np.maximum(lo, self.keyframe_min), np.minimum(hi, self.keyframe_max)
+
     def keyframe_voxel_mask(self) -> np.ndarray:
         """(N, N, N) bool: voxels whose centre lies in the keyframe box (all True without one)."""
         n = self.voxel_size

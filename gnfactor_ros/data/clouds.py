@@ -9,15 +9,19 @@ Two layouts, both little endian, height 1, is_dense (only finite points are writ
   exactly the grid's values; rgb packed (display only); i, j, k uint16 voxel indices. Empty
   voxels are all zero and the index and occupancy channels follow from i, j, k, so
   `cloud_to_grid` rebuilds the voxelizer's tensor bit for bit, in the model's channel order.
-The grid message does not carry N or the bounds: the reader's scene must be the writer's, and
-`cloud_to_grid` checks that every mean point lies in the voxel i, j, k it claims (else
-Rejected 'grid_mismatch': the voxelizer and the policy use different scene configs). Before
-that, garbage is refused as garbage (core.grid_check.check_voxels): NaN/inf
+The grid message does not carry N or the bounds: the voxelizer states them once on the latched
+scene topic (`scene_text` / `scene_difference`: the grid contract, N, bounds and channel order as
+JSON, like /robot_description), and the policy refuses grids until that scene equals its
+checkpoint's. As a second line, `cloud_to_grid` checks that every mean point lies in the voxel
+i, j, k it claims (else Rejected 'grid_mismatch'). Before that, garbage is refused as garbage
+(core.grid_check.check_voxels): NaN/inf
 ('grid_not_finite'), a colour outside [-1, 1] ('grid_out_of_range'), a point far outside the
 scene ('grid_out_of_bounds').
 """
 
 from __future__ import annotations
+
+import json
 
 import numpy as np
 import torch
@@ -38,6 +42,33 @@ POINT_FIELDS = (('x', 'f4'), ('y', 'f4'), ('z', 'f4'), ('rgb', 'f4'))
 # How far (in voxels) a float32 mean point may sit outside its voxel before the bounds count as
 # different: a mean of points inside a voxel is inside it up to rounding.
 INDEX_TOLERANCE = 1e-3
+
+
+# What a grid's numbers mean: the SceneConfig fields the voxelizer and the policy must share.
+# The keyframe box is not among them: it is the policy's choice among the grid's voxels.
+GRID_CONTRACT = ('voxel_size', 'bounds_min', 'bounds_max', 'channel_order')
+
+
+def scene_text(scene: SceneConfig) -> str:
+    """The grid contract of `scene` as the JSON text of the latched scene topic."""
+    values = {name: getattr(scene, name) for name in GRID_CONTRACT}
+    return json.dumps({k: list(v) if isinstance(v, tuple) else v for k, v in values.items()},
+                      sort_keys=True)
+
+
+def scene_difference(text: str, scene: SceneConfig) -> list[str]:
+    """What differs between the scene topic's `text` and `scene` ('voxel_size 100 vs 40', the
+    topic's value first); [] when they agree. Rejected 'bad_scene' if `text` is not a scene."""
+    try:
+        found = json.loads(text)
+    except ValueError:
+        found = None
+    if not isinstance(found, dict) or sorted(found) != sorted(GRID_CONTRACT):
+        raise Rejected('bad_scene', f'voxel scene {text[:120]!r}: expected a JSON object with '
+                       f'exactly the keys {list(GRID_CONTRACT)}')
+    ours = json.loads(scene_text(scene))
+    return [f'{name} {found[name]} vs {ours[name]}' for name in GRID_CONTRACT
+            if found[name] != ours[name]]
 
 
 def _structured(layout: tuple[tuple[str, str], ...]) -> np.dtype:

@@ -15,7 +15,8 @@ node.param=value` on the command line overrides the profile (values parsed as YA
 
 load_profile checks every node's merged parameters (config/<node>.yaml + profile + --set)
 against the node's config dataclass, as the node itself will: an unknown name, a wrong type,
-a float that is not finite or a value out of range is refused before any node starts.
+a float that is not finite or a value out of range is refused before any node starts; so is
+a model_config that differs between the voxelizer, the policy and the executor.
 """
 
 from __future__ import annotations
@@ -31,6 +32,8 @@ from gnfactor_ros.paths import config_dir
 from gnfactor_ros.suite.params import load_node_config
 
 PROFILES = ('replay', 'sim', 'real')
+# The nodes that read the scene (N, bounds, keyframe box) from their model_config: one scene.
+SCENE_NODES = ('voxelizer', 'policy', 'linear_motion_executor')
 
 
 @dataclass(frozen=True)
@@ -88,8 +91,15 @@ def validate_profile(profile: Profile) -> None:
     """Each node's config built from its YAML defaults plus the profile's parameters, as the
     node will build it; the first bad one raises ValueError naming the node and parameter."""
     from gnfactor_ros.suite.node_docs import config_class      # imports the nodes' logic
+    scene_of: dict[str, str] = {}
     for node, params in profile.nodes.items():
         try:
-            load_node_config(config_class(node), node, params)
+            config = load_node_config(config_class(node), node, params)
         except (ValueError, TypeError, FileNotFoundError) as error:
             raise ValueError(f'profile {profile.name!r}, node {node}: {error}') from None
+        if node in SCENE_NODES:
+            scene_of[node] = config.model_config
+    if len(set(scene_of.values())) > 1:
+        raise ValueError(f'profile {profile.name!r}: model_config differs between '
+                         f'{", ".join(f"{n}={v!r}" for n, v in scene_of.items())}: expected '
+                         'one (the voxel scene and the keyframe box come from it)')

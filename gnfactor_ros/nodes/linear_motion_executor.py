@@ -25,7 +25,8 @@ from gnfactor_ros.motion.planner import LinearMotionPlanner
 from gnfactor_ros.ros import qos
 from gnfactor_ros.ros.node import run_node, StartupError, SuiteNode
 from gnfactor_ros.suite.episodes import CellEpisodes
-from gnfactor_ros.suite.executor import ExecutorConfig, MotionExecutor, Outputs
+from gnfactor_ros.suite.executor import (ExecutorConfig, MotionExecutor, Outputs,
+                                         outside_arm_workspace)
 from gnfactor_ros.suite.protocol import (GRIPPER_COMMAND, KEYFRAME, KeyframeCommand,
                                          MOTION_STATUS, STEP_REQUEST, StepRequest, TRAJECTORY)
 from gnfactor_ros.suite.waiting import Expected, InputWatch
@@ -40,10 +41,15 @@ class LinearMotionExecutorNode(SuiteNode):
         self._early: tuple[object, float] | None = None     # (keyframe, arrival) before states
         c = self.config
         try:
-            planner = LinearMotionPlanner(load_motion_config(c.motion_config))
+            motion = load_motion_config(c.motion_config)
+            self.logic = MotionExecutor(c, LinearMotionPlanner(motion))
         except ConfigError as error:
             raise StartupError(str(error)) from None
-        self.logic = MotionExecutor(c, planner)
+        outside = outside_arm_workspace(self.logic, motion)
+        if outside:
+            self.get_logger().warning(
+                f'the {c.model_config!r} policy can put keyframes outside the arm\'s workspace '
+                f'({outside}): the planner will refuse those (outside_workspace)')
         self._trajectory = self.raw_publisher(TRAJECTORY, tm.JOINT_TRAJECTORY, qos.STATE)
         self._gripper = self.raw_publisher(GRIPPER_COMMAND, tm.FLOAT64, qos.STATE)
         self._status = self.raw_publisher(MOTION_STATUS, messages.STRING, qos.STATUS)
@@ -70,7 +76,8 @@ class LinearMotionExecutorNode(SuiteNode):
                                   self._on_instruction)
         self.create_timer(1.0 / c.monitor_hz, lambda: self.guarded(self._tick, where='monitor'))
         self.get_logger().info(f'planning with {c.motion_config}, keyframes inside '
-                               f'{list(c.workspace_min)}..{list(c.workspace_max)}'
+                               f'{self.logic.box_min.tolist()}..{self.logic.box_max.tolist()} '
+                               f'(model_config {c.model_config})'
                                + (', requesting steps' if c.request_steps else ''))
 
     def _now(self) -> float:

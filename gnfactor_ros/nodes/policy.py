@@ -1,6 +1,7 @@
 """policy: voxel grid + gripper state + instruction -> the next keyframe (GNFactor).
 
-Thin over gnfactor_ros.suite.policy_runner. Subscribes /gnfactor/voxel_grid,
+Thin over gnfactor_ros.suite.policy_runner. Subscribes /gnfactor/voxel_grid (used only while
+the voxelizer's latched /gnfactor/voxel_scene equals the checkpoint's scene),
 /xarm/gripper_states, /instruction and /gnfactor/step_request (latched); publishes
 /gnfactor/keyframe (the KeyframeCommand), /gnfactor/keyframe_pose and /gnfactor/qmap_markers.
 A missing checkpoint, or one trained on another grid than model_config's, stops start-up with
@@ -36,6 +37,8 @@ class PolicyNode(SuiteNode):
                                         qos.STATE)
         self._markers = self.raw_publisher(protocol.QMAP_MARKERS, MARKER_ARRAY, qos.STATE)
         runner = self.runner
+        self.raw_subscription(protocol.VOXEL_SCENE, messages.STRING, qos.LATCHED,
+                              runner.on_scene)
         self.raw_subscription(protocol.VOXEL_GRID, POINT_CLOUD2, qos.SENSOR, runner.on_grid)
         self.raw_subscription(topics.GRIPPER_STATES, messages.JOINT_STATE, qos.STATE,
                               runner.on_gripper)

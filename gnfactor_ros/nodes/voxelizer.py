@@ -2,7 +2,9 @@
 
 Thin over gnfactor_ros.suite.voxelizer_node. Subscribes /gnfactor/front/points, publishes
 /gnfactor/voxel_grid (occupied voxels, same stamp, frame base; gnfactor_ros.data.clouds) over
-the scene of `model_config`. Latest cloud only: superseded clouds count as frames_dropped.
+the scene of `model_config`, and that scene once on the latched /gnfactor/voxel_scene (JSON: N,
+bounds, channel order) for the policy to check. Latest cloud only: superseded clouds count as
+frames_dropped.
 """
 
 from __future__ import annotations
@@ -12,7 +14,8 @@ import sys
 from gnfactor_ros.data.clouds import POINT_CLOUD2
 from gnfactor_ros.ros import qos
 from gnfactor_ros.ros.node import run_node, StartupError, SuiteNode
-from gnfactor_ros.suite.protocol import POINTS, VOXEL_GRID
+from gnfactor_ros.data import messages
+from gnfactor_ros.suite.protocol import POINTS, VOXEL_GRID, VOXEL_SCENE
 from gnfactor_ros.suite.voxelizer_node import VoxelizerConfig, VoxelizerStage
 
 
@@ -24,6 +27,9 @@ class VoxelizerNode(SuiteNode):
         except (ValueError, FileNotFoundError) as error:
             raise StartupError(str(error)) from None
         self._grid = self.raw_publisher(VOXEL_GRID, POINT_CLOUD2, qos.SENSOR)
+        # Latched before the first grid: a policy that starts later still gets it.
+        self._scene = self.raw_publisher(VOXEL_SCENE, messages.STRING, qos.LATCHED)
+        self._scene(self.stage.scene_msg())
         self.raw_subscription(POINTS, POINT_CLOUD2, qos.SENSOR, self.stage.on_cloud)
         self.create_timer(self.config.process_period_s,
                           lambda: self.guarded(self._process, where=POINTS))

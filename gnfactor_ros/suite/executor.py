@@ -5,7 +5,11 @@ clock), so tests drive it without sleeping.
 - on_keyframe in idle: reject (status 'rejected', reason = the cause, nothing sent) a malformed
   keyframe, a duplicate (episode, step) (one already planned), one that arrives while another
   step runs ('busy'), during an emergency stop, without joint states or with stale ones (none
-  received for stale_after_s), or outside the workspace box. Else plan from the latest joints:
+  received for stale_after_s), or outside the box where the policy of `model_config` can put a
+  keyframe ('outside_workspace': its scene bounds cut by its keyframe box, SceneConfig.
+  keyframe_box; the scene has one home, the model config). The planner then applies the
+  arm's own, stated-once limits (config/xarm7.yaml workspace, collision margins). Else plan
+  from the latest joints:
   a refusal -> 'refused' (reason = the planner's Refusal value); a plan -> the trajectory is
   sent stamped to start trajectory_lead_s from now (the arm waits for its start, so delivery
   latency never starts it part-way; a stalled arm can tell it is stale), 'executing', phase
@@ -33,6 +37,7 @@ import numpy as np
 
 from gnfactor_ros.data import topics
 from gnfactor_ros.data import trajectory_messages as tm
+from gnfactor_ros.model.config import load_config
 from gnfactor_ros.motion.plan import JointTrajectoryPlan
 from gnfactor_ros.suite.params import param
 from gnfactor_ros.suite.protocol import KEYFRAME_FIELDS, KeyframeCommand, MotionStatus
@@ -46,10 +51,8 @@ class ExecutorConfig:
     """Parameters of linear_motion_executor (defaults: config/linear_motion_executor.yaml)."""
 
     motion_config: str = param('motion config name under config/ or a YAML path (planner)')
-    workspace_min: tuple[float, ...] = param('keyframe positions below this (x, y, z) m, '
-                                             'base frame, are rejected')
-    workspace_max: tuple[float, ...] = param('keyframe positions above this (x, y, z) m are '
-                                             'rejected')
+    model_config: str = param("the policy's model config ('cpu', 'paper' or a path): "
+                              'keyframes outside its keyframe box are rejected')
     stale_after_s: float = param('joint states older than this are stale: keyframes are '
                                  'rejected and a running motion is stopped')
     trajectory_lead_s: float = param('a trajectory is stamped to start this long after it is '
@@ -70,10 +73,6 @@ class ExecutorConfig:
     step_timeout_s: float = param('request_steps: a step request unanswered this long fails')
 
     def __post_init__(self) -> None:
-        lo, hi = np.array(self.workspace_min), np.array(self.workspace_max)
-        if lo.shape != (3,) or hi.shape != (3,) or np.any(lo >= hi):
-            raise ValueError(f'workspace_min={list(self.workspace_min)}, workspace_max='
-                             f'{list(self.workspace_max)}: expected 3 numbers each, min < max')
         for name in ('stale_after_s', 'monitor_hz', 'arrival_timeout_s', 'goal_tolerance_rad',
                      'rest_velocity_rad_s', 'gripper_settle_s', 'gripper_still_rad',
                      'gripper_timeout_s', 'step_timeout_s'):
@@ -100,6 +99,17 @@ class Outputs:
     rejection: Rejected | None = None           # counted on /diagnostics by the node
 
 
+def outside_arm_workspace(executor: 'MotionExecutor', motion: object) -> str:
+    """Where the executor's keyframe box leaves the planner's workspace box (motion.workspace of
+    a MotionConfig), e.g. 'z max 1.6 > 0.7'; '' when it lies inside."""
+    lo, hi = motion.workspace.box_min, motion.workspace.box_max
+    words = [f'{"xyz"[a]} min {executor.box_min[a]:g} < {lo[a]:g}' for a in range(3)
+             if executor.box_min[a] < lo[a] - 1e-9]
+    words += [f'{"xyz"[a]} max {executor.box_max[a]:g} > {hi[a]:g}' for a in range(3)
+              if executor.box_max[a] > hi[a] + 1e-9]
+    return ', '.join(words)
+
+
 def _episode_step(msg: object) -> tuple[int, int]:
     """(episode, step) of a keyframe message as far as readable, else (-1, -1)."""
     try:
@@ -118,6 +128,8 @@ class MotionExecutor:
     def __init__(self, config: ExecutorConfig, planner: object) -> None:
         self.config = config
         self.planner = planner
+        # ConfigError (a ValueError) names a missing or bad model config: a start-up error.
+        self.box_min, self.box_max = load_config(config.model_config).scene.keyframe_box()
         self.joint_names = tuple(planner.joint_names)
         self.phase = 'idle'
         self.estop = False
@@ -181,10 +193,11 @@ class MotionExecutor:
             return self._reject(e, s, 'joint_states_stale', f'the last joint state is '
                                 f'{now - self.joints_at:.3f} s old (> {c.stale_after_s} s)')
         p = keyframe.position
-        if np.any(p < np.array(c.workspace_min)) or np.any(p > np.array(c.workspace_max)):
+        if np.any(p < self.box_min) or np.any(p > self.box_max):
             return self._reject(e, s, 'outside_workspace', f'position {np.round(p, 4).tolist()}'
-                                f' m is outside {list(c.workspace_min)} .. '
-                                f'{list(c.workspace_max)}')
+                                f' m is outside {self.box_min.tolist()} .. '
+                                f'{self.box_max.tolist()} (where the {c.model_config!r} '
+                                'policy puts keyframes)')
         self._handled.add((e, s))
         result = self.planner.plan(self.q, p, keyframe.quaternion_xyzw, keyframe.gripper_open)
         if not result.ok:

@@ -12,7 +12,10 @@ Triggers: 'step_request' answers each StepRequest once with the first grid stamp
 grids since the instruction. Refusals (Rejected): empty_instruction, unknown_instruction (not
 among the checkpoint's training instructions, extra['instructions'], unless
 accept_unknown_instructions), no_instruction,
-no_gripper_state, bad_gripper_state, grid_mismatch (a grid made for other bounds), and the
+no_gripper_state, bad_gripper_state; the grid contract: no_scene (no voxel scene received yet
+on the voxelizer's latched /gnfactor/voxel_scene), scene_mismatch (that scene is not the
+checkpoint's: every grid is refused, the differences named), bad_scene, and grid_mismatch (a
+grid whose voxels do not fit the scene, the second line); and the
 policy never acts on garbage (core.grid_check): grid_not_finite, grid_out_of_range,
 grid_out_of_bounds, empty_grid. A refused grid is dropped (a pending request waits for the
 next one); no keyframe comes of it.
@@ -34,7 +37,7 @@ import torch
 
 from gnfactor_ros.core.device import resolve_device
 from gnfactor_ros.data import messages, topics
-from gnfactor_ros.data.clouds import cloud_to_grid
+from gnfactor_ros.data.clouds import cloud_to_grid, scene_difference
 from gnfactor_ros.model.checkpoint import CheckpointError, load_checkpoint, read_checkpoint
 from gnfactor_ros.paths import resolve_package_path
 from gnfactor_ros.model.config import GNFactorConfig, load_config
@@ -43,7 +46,7 @@ from gnfactor_ros.suite.health import Health
 from gnfactor_ros.suite.keyframe_pipeline import (GridToKeyframe, InstructionEncoder,
                                                   language_encoder)
 from gnfactor_ros.suite.params import param
-from gnfactor_ros.suite.protocol import KeyframeCommand, StepRequest
+from gnfactor_ros.suite.protocol import KeyframeCommand, StepRequest, VOXEL_SCENE
 from gnfactor_ros.suite.qmap import qmap_markers
 from gnfactor_ros.core.rejection import Rejected
 
@@ -182,6 +185,12 @@ class PolicyRunner:
         self._request_episode: int | None = None
         self._answered: collections.OrderedDict = collections.OrderedDict()
         self._refused: tuple | None = None          # (request, cause) already reported
+        # Why grids are refused before they are read: the voxelizer's scene not yet received,
+        # or not the checkpoint's. None once a matching scene came (on_scene).
+        self._scene_refusal: Rejected | None = Rejected(
+            'no_scene', f'no voxel scene yet on {VOXEL_SCENE}: expected the voxelizer\'s '
+            'latched scene (N, bounds) before its grids are used')
+        self.health.info['voxel_scene'] = 'none yet'
 
     # -- inputs ------------------------------------------------------------------------------
     def on_instruction(self, msg: object) -> None:
@@ -202,6 +211,24 @@ class PolicyRunner:
         self._episode += 1
         self._frame_step = 0
         LOG.info('instruction %r (%d tokens)', text, int(self._tokens[1].sum()))
+
+    def on_scene(self, msg: object) -> None:
+        """The voxelizer's grid contract (latched): grids are used only while it matches."""
+        try:
+            different = scene_difference(msg.data, self.model.scene)
+        except Rejected as error:
+            self._scene_refusal = error
+            self.health.info['voxel_scene'] = 'unreadable'
+            raise
+        if different:
+            self._scene_refusal = Rejected(
+                'scene_mismatch', f'the voxelizer\'s grids ({VOXEL_SCENE}) are not the '
+                f'checkpoint\'s scene (voxelizer vs policy: {"; ".join(different)}): every '
+                'grid is refused; give both nodes the same model_config')
+            self.health.info['voxel_scene'] = 'MISMATCH ' + '; '.join(different)
+            raise self._scene_refusal
+        self._scene_refusal = None
+        self.health.info['voxel_scene'] = 'matches the checkpoint'
 
     def on_gripper(self, msg: object) -> None:
         names = list(msg.name)
@@ -291,6 +318,8 @@ class PolicyRunner:
 
     def _predict(self, grid_msg: object, episode: int, step: int,
                  now_ns: int) -> PolicyOutputs:
+        if self._scene_refusal is not None:
+            raise self._scene_refusal
         start = time.perf_counter()
         stamp = messages.stamp_ns(grid_msg)
         grid = cloud_to_grid(grid_msg, self.model.scene)                      # (10, N, N, N)

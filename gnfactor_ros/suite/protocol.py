@@ -37,6 +37,7 @@ MOTION_STATUS = '/gnfactor/motion_status'
 EMERGENCY_STOP = '/gnfactor/emergency_stop'
 POINTS = '/gnfactor/front/points'                  # sensor_msgs/PointCloud2, base frame
 VOXEL_GRID = '/gnfactor/voxel_grid'                # sensor_msgs/PointCloud2, occupied voxels
+VOXEL_SCENE = '/gnfactor/voxel_scene'              # std_msgs/String JSON, latched: N, bounds
 TRAJECTORY = '/xarm7_traj_controller/joint_trajectory'   # xarm_ros2's trajectory controller
 GRIPPER_COMMAND = '/xarm/gripper_command'          # std_msgs/Float64 drive_joint target, rad
 DIAGNOSTICS = '/diagnostics'

@@ -3,7 +3,9 @@
 The scene bounds, voxel count and channel order come from the model config (`model_config`:
 'cpu', 'paper' or a YAML path), the one the policy runs, so the grid always fits the model. The
 node keeps only the latest cloud; a cloud superseded before it was voxelized counts as
-'frames_dropped'. The voxelization is the keyframe pipeline's CloudToGrid stage
+'frames_dropped'. The scene itself (N, bounds, channel order) is stated once, on the latched
+scene topic (`scene_msg`), so the policy can refuse grids of another scene by name. The
+voxelization is the keyframe pipeline's CloudToGrid stage
 (suite.keyframe_pipeline), the one evaluation runs; this class only converts the messages.
 """
 
@@ -15,7 +17,7 @@ from dataclasses import dataclass
 from gnfactor_ros.core.device import resolve_device
 from gnfactor_ros.core.scene import SceneConfig
 from gnfactor_ros.data import messages
-from gnfactor_ros.data.clouds import cloud_to_points, grid_to_cloud
+from gnfactor_ros.data.clouds import cloud_to_points, grid_to_cloud, scene_text
 from gnfactor_ros.model.config import load_config
 from gnfactor_ros.suite.health import Health
 from gnfactor_ros.suite.keyframe_pipeline import CloudToGrid
@@ -45,6 +47,10 @@ class VoxelizerStage:
         self.scene: SceneConfig = load_config(config.model_config).scene
         self.cloud_to_grid = CloudToGrid(self.scene, device=resolve_device(config.device))
         self._latest: object | None = None
+
+    def scene_msg(self) -> object:
+        """std_msgs/String of the grid contract (data.clouds.scene_text), for the latched topic."""
+        return messages.string(scene_text(self.scene))
 
     def on_cloud(self, msg: object) -> None:
         if self._latest is not None:
