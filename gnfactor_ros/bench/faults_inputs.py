@@ -301,15 +301,18 @@ def training_refuses(env: FaultEnv) -> tuple[str, bool]:
 
 
 # -- parameters and checkpoints ------------------------------------------------------------------
-@fault('7: unknown / non-finite parameter by --set (profile check)',
+@fault('7: unknown / non-finite / inconsistent parameter by --set (profile check)',
        'refused by name before any node starts (the known names listed)')
 def set_overrides(env: FaultEnv) -> tuple[str, bool]:
     from gnfactor_ros.launch.profiles import load_profile
     cases = (('replay', 'policy.top_kk=5', "unknown parameters ['top_kk'] (known: "),
              ('sim', 'linear_motion_executor.stale_after_s=.inf',
               'stale_after_s=inf: expected a finite'),
-             ('sim', 'linear_motion_executor.workspace_min=[.nan,-0.5,0.0]',
-              'workspace_min[0]=nan: expected a finite'))
+             ('sim', 'camera_ingest.min_depth_m=.nan',
+              'min_depth_m=nan: expected a finite'),
+             ('sim', 'linear_motion_executor.model_config=paper',
+              "model_config differs between voxelizer='cpu', policy='cpu', "
+              "linear_motion_executor='paper'"))
     seen, ok = [], True
     for profile, override, words in cases:
         try:
