@@ -8,8 +8,6 @@ import pytest
 
 from gnfactor_ros.data import messages, topics
 from gnfactor_ros.data import trajectory_messages as tm
-from gnfactor_ros.motion.config import load_motion_config
-from gnfactor_ros.motion.planner import LinearMotionPlanner
 from gnfactor_ros.motion.standin import XArm7StandIn
 from gnfactor_ros.suite.episodes import CellEpisodes, episode_plan, StepSequencer
 from gnfactor_ros.suite.executor import ExecutorConfig, MotionExecutor
@@ -18,11 +16,6 @@ from gnfactor_ros.suite.protocol import KeyframeCommand, MotionStatus
 
 TARGET = np.array([0.4, 0.1, 0.25])
 UNREACHABLE = np.array([0.70, 0.32, 0.03])     # inside both boxes, 0.77 m out at table height
-
-
-@pytest.fixture(scope='module')
-def planner():
-    return LinearMotionPlanner(load_motion_config())
 
 
 def keyframe(planner, position=TARGET, *, gripper_open=True, episode=0, step=0):

@@ -22,7 +22,6 @@ from gnfactor_ros.suite.params import load_node_config
 from gnfactor_ros.suite.policy_runner import PolicyConfig, PolicyRunner
 from gnfactor_ros.suite.protocol import StepRequest
 from gnfactor_ros.suite.voxelizer_node import VoxelizerConfig, VoxelizerStage
-from gnfactor_ros.teachers import build_language_encoder, LanguageEncoderConfig
 from gnfactor_ros.training.evaluate import CheckpointPolicy
 
 CPU = load_config('cpu')
@@ -31,11 +30,6 @@ STAMP = 1_000_000_000
 SIZE = 96
 INSTRUCTION = 'push the red button'
 FINGERS = (0.04, 0.04)
-
-
-@pytest.fixture(scope='module')
-def language():
-    return build_language_encoder(LanguageEncoderConfig(device='cpu'))
 
 
 @pytest.fixture(scope='module')

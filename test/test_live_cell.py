@@ -9,7 +9,6 @@ from gnfactor_ros.core.rotation import quaternion_angular_distance
 from gnfactor_ros.data import messages, topics
 from gnfactor_ros.data import trajectory_messages as tm
 from gnfactor_ros.data.bag_reader import read_messages
-from gnfactor_ros.sim.cell import SimCell
 from gnfactor_ros.sim.live import LiveCell, MAX_ADVANCE_S
 from gnfactor_ros.sim.recorder import EPOCH_NS, EpisodeRecorder
 from gnfactor_ros.sim.tasks.base import keyframe, top_down
@@ -19,13 +18,6 @@ from gnfactor_ros.core.rejection import Rejected
 
 MS = 1_000_000
 TARGET = keyframe(np.array([0.35, 0.1, 0.15]), top_down(0.3), True, False)
-
-
-@pytest.fixture(scope='module')
-def cell():
-    cell = SimCell(render='none')
-    yield cell
-    cell.close()
 
 
 def plan_to(cell, target):

@@ -18,11 +18,6 @@ from gnfactor_ros.motion.robot import Pose
 DOWN = np.array([1.0, 0.0, 0.0, 0.0])          # (x, y, z, w): TCP pointing down, as at home
 
 
-@pytest.fixture(scope='module')
-def planner():
-    return LinearMotionPlanner(load_motion_config())
-
-
 def with_collision(planner, **changes):
     config = planner.config
     return LinearMotionPlanner(dataclasses.replace(

@@ -249,9 +249,8 @@ def test_an_emergency_stop_of_any_qos_halts_the_executor_and_the_stand_in(rig, o
         time.sleep(0.2)
 
 
-def test_a_latched_stop_published_before_the_nodes_start_holds_them(tmp_path):
-    domain = private_domain_id()
-    use_domain(domain, tmp_path)
+def test_a_latched_stop_published_before_the_nodes_start_holds_them(tmp_path, dds_domain):
+    domain = dds_domain
     probe = Probe('operator_panel')
     estop = probe.publisher(protocol.EMERGENCY_STOP, tm.BOOL, qos.LATCHED)
     estop(protocol.emergency_stop(True))              # pressed while nothing runs
@@ -389,15 +388,14 @@ def test_a_trajectory_beyond_the_joint_limits_is_refused_and_reported(rig):
     assert 'rejected [velocity_limit]' in rig.sim.output()
 
 
-def test_a_scene_episode_is_run_and_scored(tmp_path):
+def test_a_scene_episode_is_run_and_scored(tmp_path, dds_domain):
     from gnfactor_ros.sim.cell import SimCell
     task, variation, seed = 'push_button', 1, 3
     cell = SimCell(render='none')
     cell.reset(task, variation, seed)
     expert = cell.expert_keyframes()
     cell.close()
-    domain = private_domain_id()
-    use_domain(domain, tmp_path)
+    domain = dds_domain
     results = tmp_path / 'results.yaml'
     sim = start_node('xarm7_sim', domain, tmp_path, scene='cell', tasks=[task],
                      variations=[variation], seed=seed, max_steps=len(expert),
@@ -445,9 +443,8 @@ def test_a_scene_episode_is_run_and_scored(tmp_path):
         sim.stop()
 
 
-def test_request_steps_runs_the_episodes_of_a_real_cell(tmp_path):
-    domain = private_domain_id()
-    use_domain(domain, tmp_path)
+def test_request_steps_runs_the_episodes_of_a_real_cell(tmp_path, dds_domain):
+    domain = dds_domain
     executor = start_node('linear_motion_executor', domain, tmp_path, request_steps=True,
                           max_steps=2, step_timeout_s=1.0)
     probe = Probe('cell_probe')

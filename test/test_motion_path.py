@@ -11,7 +11,6 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from gnfactor_ros.motion.config import load_motion_config
 from gnfactor_ros.motion.linear_path import interpolate_pose, line_distance
 from gnfactor_ros.motion.planner import LinearMotionPlanner
 from gnfactor_ros.motion.robot import Pose, pose_error
@@ -19,11 +18,6 @@ from gnfactor_ros.motion.spline import JointSpline
 from gnfactor_ros.motion.plan import sample_plan
 
 CONTROL_HZ = 1000.0
-
-
-@pytest.fixture(scope='module')
-def planner():
-    return LinearMotionPlanner(load_motion_config())
 
 
 def typical_move(planner):

@@ -7,17 +7,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from gnfactor_ros.motion.config import load_motion_config
 from gnfactor_ros.motion.plan import PlanResult, Refusal
 from gnfactor_ros.motion.planner import LinearMotionPlanner
 from gnfactor_ros.motion.robot import Pose
 
 DOWN = np.array([1.0, 0.0, 0.0, 0.0])          # (x, y, z, w): TCP pointing down, as at home
-
-
-@pytest.fixture(scope='module')
-def planner():
-    return LinearMotionPlanner(load_motion_config())
 
 
 def assert_refused(result, reason, *words):

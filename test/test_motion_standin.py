@@ -9,18 +9,11 @@ import pytest
 
 from gnfactor_ros.bench.suite import CASES
 from gnfactor_ros.bench.timing import BenchSettings
-from gnfactor_ros.motion.config import load_motion_config
 from gnfactor_ros.motion.plan import JointTrajectoryPlan, sample_plan, TrajectoryPoint
-from gnfactor_ros.motion.planner import LinearMotionPlanner
 from gnfactor_ros.motion.robot import Pose
 from gnfactor_ros.motion.standin import MAX_POINTS, XArm7StandIn
 
 T0 = 100.0                                      # the injected clock need not start at 0
-
-
-@pytest.fixture(scope='module')
-def planner():
-    return LinearMotionPlanner(load_motion_config())
 
 
 @pytest.fixture(scope='module')

@@ -18,7 +18,7 @@ from gnfactor_ros.ros import qos
 from gnfactor_ros.suite import protocol
 from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, diagnostic_values
 from gnfactor_ros.suite.qmap import MARKER_ARRAY
-from ros_probe import private_domain_id, Probe, start_node, use_domain, wait_for
+from ros_probe import Probe, start_node, wait_for
 
 pytestmark = pytest.mark.dds       # starts node processes that talk over DDS
 
@@ -51,9 +51,8 @@ def _rejected(probe, node, cause):
     return 0
 
 
-def test_bag_frame_to_keyframe_with_bad_messages_in_between(tmp_path):
-    domain = private_domain_id()
-    use_domain(domain, tmp_path)
+def test_bag_frame_to_keyframe_with_bad_messages_in_between(tmp_path, dds_domain):
+    domain = dds_domain
     bag = _first_messages()
     missing = tmp_path / 'missing.pt'
     refused = start_node('policy', domain, tmp_path / 'refused', checkpoint=str(missing))
@@ -157,15 +156,14 @@ def _tabletop_grid(scene):
     return Voxelizer(scene).voxelize(cloud.points, cloud.colors).grid
 
 
-def test_the_policy_node_refuses_garbage_grids_and_keeps_working(tmp_path):
+def test_the_policy_node_refuses_garbage_grids_and_keeps_working(tmp_path, dds_domain):
     import torch
 
     from gnfactor_ros.data import clouds
     from gnfactor_ros.model.config import load_config
     scene = load_config('cpu').scene              # the policy's model_config (config/policy.yaml)
     grid = _tabletop_grid(scene)
-    domain = private_domain_id()
-    use_domain(domain, tmp_path)
+    domain = dds_domain
     # Untrained: the check is about the node's input, not the shipped checkpoint's skill.
     policy = start_node('policy', domain, tmp_path, checkpoint='', torch_threads=1)
     probe = Probe('garbage_probe')
@@ -234,12 +232,11 @@ def test_the_policy_node_refuses_garbage_grids_and_keeps_working(tmp_path):
     assert code == 0, policy.output()[-3000:]
 
 
-def test_images_of_another_frame_are_rejected_counted_and_logged_throttled(tmp_path):
+def test_images_of_another_frame_are_rejected_counted_and_logged_throttled(tmp_path, dds_domain):
     """camera_ingest alone: a stream of the wrong camera's frames (or unaligned depth) is
     refused 'wrong_frame' on /diagnostics, logged with both frame ids at most once per
     throttle window, while the configured camera's frames still become clouds."""
-    domain = private_domain_id()
-    use_domain(domain, tmp_path)
+    domain = dds_domain
     bag = _first_messages()
     ingest = start_node('camera_ingest', domain, tmp_path)
     probe = Probe()

@@ -23,15 +23,8 @@ from gnfactor_ros.suite.policy_runner import (build_policy, PolicyConfig, Policy
                                               PolicyStartupError)
 from gnfactor_ros.suite.protocol import KeyframeCommand, StepRequest
 from gnfactor_ros.core.rejection import Rejected
-from gnfactor_ros.teachers import build_language_encoder, LanguageEncoderConfig
 
 CPU = load_config('cpu')
-
-
-@pytest.fixture(scope='module')
-def language():
-    """One real MiniLM encoder shared by the runners of this file (it loads in seconds)."""
-    return build_language_encoder(LanguageEncoderConfig(device='cpu'))
 
 
 def _config(**overrides):

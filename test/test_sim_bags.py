@@ -16,18 +16,10 @@ from gnfactor_ros.data import messages, topics
 from gnfactor_ros.data.bag_reader import bag_topics, custom_data, load_episode, read_messages
 from gnfactor_ros.data.bag_writer import BagWriter
 from gnfactor_ros.motion.robot import XArm7Model
-from gnfactor_ros.sim.cell import SimCell
 from gnfactor_ros.sim.demos import run_expert_episode
 
 DOC = Path(__file__).resolve().parents[1] / 'msgs_doc' / 'topics.md'
 DISCOVERY_TASKS = [('put_block_in_box', 3), ('turn_tap', 1), ('slide_block', 2)]
-
-
-@pytest.fixture(scope='module')
-def cell():
-    cell = SimCell(render='none')
-    yield cell
-    cell.close()
 
 
 @pytest.fixture(scope='module')

@@ -7,18 +7,10 @@ import numpy as np
 import pytest
 
 from gnfactor_ros.model.config import load_config
-from gnfactor_ros.sim.cell import SimCell
 from gnfactor_ros.sim.demos import run_expert_episode
 from gnfactor_ros.sim.tasks import TASKS, VARIANTS, variation_count
 
 EPISODES = 20
-
-
-@pytest.fixture(scope='module')
-def cell():
-    cell = SimCell(render='none')
-    yield cell
-    cell.close()
 
 
 def test_task_set_is_large_enough():

@@ -19,7 +19,7 @@ from gnfactor_ros.sim.camera_load_bag import write_camera_load_bag
 from gnfactor_ros.ros import qos
 from gnfactor_ros.suite import protocol
 from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, diagnostic_values
-from ros_probe import private_domain_id, Probe, start_node, use_domain, wait_for
+from ros_probe import Probe, start_node, wait_for
 
 pytestmark = [pytest.mark.dds, pytest.mark.slow]   # node processes over DDS; minutes
 
@@ -42,9 +42,8 @@ def _keyframes(probe):
     return [protocol.KeyframeCommand.from_msg(m) for m in probe.messages(protocol.KEYFRAME)]
 
 
-def test_bag_drives_the_suite_to_arm_motions_and_survives_a_policy_restart(tmp_path):
-    domain = private_domain_id()
-    use_domain(domain, tmp_path)
+def test_bag_drives_the_suite_to_arm_motions_and_survives_a_policy_restart(tmp_path, dds_domain):
+    domain = dds_domain
     nodes = {}
     probe = Probe()
     try:
@@ -105,12 +104,11 @@ def _rss_mb(pid):
     return int(line.split()[1]) / 1024
 
 
-def test_three_640x480_cameras_at_30hz_ingest_keeps_up_or_drops_counted(tmp_path):
+def test_three_640x480_cameras_at_30hz_ingest_keeps_up_or_drops_counted(tmp_path, dds_domain):
     """bag_play -> camera_ingest under the load of a real cell's three RealSense streams."""
     bag = tmp_path / 'load'
     write_camera_load_bag(bag, seconds=3.0)
-    domain = private_domain_id()
-    use_domain(domain, tmp_path)
+    domain = dds_domain
     probe = Probe()
     nodes = []
     try:

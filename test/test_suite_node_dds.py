@@ -9,7 +9,7 @@ from gnfactor_ros.data import messages
 from gnfactor_ros.ros import qos
 from gnfactor_ros.suite import protocol
 from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, diagnostic_values
-from ros_probe import private_domain_id, Probe, start_node, use_domain, wait_for
+from ros_probe import Probe, start_node, wait_for
 
 pytestmark = pytest.mark.dds       # starts node processes that talk over DDS
 
@@ -20,9 +20,8 @@ def _latest_values(probe):
     return next((v for v in reversed(found) if v), {})
 
 
-def test_bad_messages_are_counted_and_the_node_carries_on(tmp_path):
-    domain = private_domain_id()
-    use_domain(domain, tmp_path)
+def test_bad_messages_are_counted_and_the_node_carries_on(tmp_path, dds_domain):
+    domain = dds_domain
     summary = tmp_path / 'summary.yaml'
     node = start_node('suite_monitor', domain, tmp_path, mode='live',
                       summary_path=str(summary))

@@ -24,7 +24,6 @@ from gnfactor_ros.data.bag_reader import load_episode, read_messages
 from gnfactor_ros.model.batch import BatchKey
 from gnfactor_ros.model.config import load_config
 from gnfactor_ros.model.policy import GNFactorPolicy
-from gnfactor_ros.teachers import LanguageEncoderConfig, build_language_encoder
 from gnfactor_ros.training.dataset import (
     DatasetConfig, TrainingDataset, build_dataset, collate)
 
@@ -40,11 +39,6 @@ def cache(tmp_path_factory):
 @pytest.fixture(scope='module')
 def episode():
     return load_episode(BAG, images=True)
-
-
-@pytest.fixture(scope='module')
-def language():
-    return build_language_encoder(LanguageEncoderConfig(backend='minilm', device='cpu'))
 
 
 @pytest.fixture(scope='module')

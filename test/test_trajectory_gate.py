@@ -6,8 +6,6 @@ import pytest
 
 from gnfactor_ros.data import messages, topics
 from gnfactor_ros.data import trajectory_messages as tm
-from gnfactor_ros.motion.config import load_motion_config
-from gnfactor_ros.motion.planner import LinearMotionPlanner
 from gnfactor_ros.motion.trajectory_gate import TrajectoryGate
 from gnfactor_ros.sim.live import StandInArm, XArm7SimConfig
 from gnfactor_ros.suite.params import load_node_config
@@ -15,11 +13,6 @@ from gnfactor_ros.core.rejection import Rejected
 
 MS = 1_000_000
 T0 = 1_700_000_000 * 1_000_000_000           # a node clock in ns (ROS time)
-
-
-@pytest.fixture(scope='module')
-def planner():
-    return LinearMotionPlanner(load_motion_config())
 
 
 @pytest.fixture(scope='module')
