@@ -180,3 +180,129 @@ def test_read_only_arrays_are_accepted_without_warnings():
         warnings.simplefilter('error')
         grid = Voxelizer(SMALL).voxelize(pts, colors).grid
     assert torch.equal(grid, expected)
+
+
+def _float32_oracle(points, colors, scene):
+    """The grid both backends must give bit for bit: the reference's bins, each voxel's float32
+    sums in point order (np.add.at is unbuffered, in index order), divided by the count."""
+    pts = np.asarray(points).astype(np.float32)                              # (M, 3)
+    cols = np.asarray(colors)
+    rgb = (cols.astype(np.float32) / np.float32(255.0) if cols.dtype == np.uint8
+           else cols.astype(np.float32)) * np.float32(2.0) - np.float32(1.0)  # (M, 3)
+    n = scene.voxel_size
+    res = np.asarray(scene.resolution, dtype=np.float32)
+    lo = np.asarray(scene.bounds_min, dtype=np.float32) - res
+    ijk = np.clip(np.floor((pts - lo) / res), 0, n + 1).astype(np.int64) - 1  # (M, 3)
+    inside = ((ijk >= 0) & (ijk < n)).all(axis=1)                            # (M,)
+    cell = (ijk[inside, 0] * n + ijk[inside, 1]) * n + ijk[inside, 2]        # (M',)
+    sums = np.zeros((n ** 3, 6), dtype=np.float32)
+    np.add.at(sums, cell, np.concatenate([pts, rgb], axis=1)[inside])        # (N^3, 6)
+    count = np.bincount(cell, minlength=n ** 3).astype(np.float32)           # (N^3,)
+    hit = count > 0
+    grid = np.zeros((10, n ** 3), dtype=np.float32)
+    mean = sums[hit] / count[hit, None]                                      # (K, 6)
+    xyz, colour = (slice(0, 3), slice(3, 6)) if scene.channel_order == 'peract' \
+        else (slice(3, 6), slice(0, 3))
+    grid[xyz, hit], grid[colour, hit] = mean[:, :3].T, mean[:, 3:].T
+    voxel = np.flatnonzero(hit)
+    for axis, index in enumerate((voxel // (n * n), (voxel // n) % n, voxel % n)):
+        grid[6 + axis, hit] = index.astype(np.float32) / np.float32(n)
+    grid[9, hit] = 1.0
+    return grid.reshape(10, n, n, n), int((~inside).sum())
+
+
+def _face_cloud(scene, count, seed):
+    """Points on voxel faces and bounds (where float32 rounding decides the bin), plus noise."""
+    rng = np.random.default_rng(seed)
+    n = scene.voxel_size
+    lo, res = np.array(scene.bounds_min), np.array(scene.resolution)
+    on_faces = lo + rng.integers(-1, n + 2, size=(count, 3)) * res            # (count, 3)
+    return np.concatenate([on_faces, _random_cloud(scene, count, seed)[0]]).astype(np.float32)
+
+
+BIT_SCENES = [
+    SceneConfig(voxel_size=4, bounds_min=(-0.3, -0.5, 0.6), bounds_max=(0.7, 0.5, 1.6)),
+    SceneConfig(voxel_size=7, bounds_min=(-0.3, -0.2, 0.0), bounds_max=(0.5, 0.9, 0.35),
+                channel_order='gnfactor'),
+    SceneConfig(voxel_size=40, bounds_min=(0.12, -0.32, -0.04), bounds_max=(0.76, 0.32, 0.56)),
+    SceneConfig(),  # the paper's 100^3
+]
+
+
+@pytest.mark.parametrize('scene', BIT_SCENES, ids=lambda s: f'{s.voxel_size}-{s.channel_order}')
+@pytest.mark.parametrize('colour', ['uint8', 'float32', 'float64', 'float16'])
+def test_backends_are_bit_identical_to_the_float32_oracle(scene, colour):
+    pts = _face_cloud(scene, 4000, seed=scene.voxel_size)                    # (8000, 3)
+    rng = np.random.default_rng(1)
+    colors = rng.integers(0, 256, size=(pts.shape[0], 3), dtype=np.uint8)
+    if colour != 'uint8':
+        colors = (colors / 255.0).astype(colour)
+    expected, outside = _float32_oracle(pts, colors, scene)
+    assert 0 < outside < pts.shape[0]
+    results = {backend: Voxelizer(scene, backend=backend).voxelize(pts, colors)
+               for backend in ('numpy', 'torch')}
+    assert Voxelizer(scene).backend == 'numpy'                                # the CPU default
+    for backend, result in results.items():
+        assert torch.equal(result.grid, torch.from_numpy(expected)), backend
+        assert result.grid.is_contiguous() and result.grid.dtype == torch.float32
+        assert result.num_out_of_bounds == outside and result.num_points == pts.shape[0]
+        assert result.num_occupied == int(expected[9].sum())
+    # The float64 loop reference agrees to float32 rounding.
+    np.testing.assert_allclose(results['numpy'].grid.numpy(),
+                               reference_voxelize(pts, colors, scene), atol=1e-6, rtol=0.0)
+
+
+@pytest.mark.parametrize('backend', ['numpy', 'torch'])
+def test_backends_agree_on_a_tabletop_frame_and_torch_inputs(backend):
+    from gnfactor_ros.core.camera import CameraIntrinsics
+    from gnfactor_ros.core.synthetic_scene import render_tabletop
+    from gnfactor_ros.suite.keyframe_pipeline import FrameToCloud
+    scene = BIT_SCENES[2]
+    frame = render_tabletop(96, 72, scene=scene)
+    intrinsics = CameraIntrinsics.from_matrix(frame.intrinsics, width=96, height=72)
+    cloud = FrameToCloud().deproject(frame.rgb, frame.depth, intrinsics, frame.camera_to_base)
+    expected, outside = _float32_oracle(cloud.points, cloud.colors, scene)
+    result = Voxelizer(scene, backend=backend).voxelize(torch.from_numpy(cloud.points),
+                                                        torch.from_numpy(cloud.colors))
+    assert torch.equal(result.grid, torch.from_numpy(expected))
+    assert result.num_out_of_bounds == outside and result.num_occupied > 100
+
+
+def test_backends_agree_on_empty_clouds_and_batches():
+    scene = BIT_SCENES[1]
+    clouds = [(_face_cloud(scene, count, seed=count),
+               np.random.default_rng(count).integers(0, 256, (2 * count, 3), dtype=np.uint8))
+              for count in (500, 1, 30)]
+    clouds.insert(2, (np.zeros((0, 3), dtype=np.float32), np.zeros((0, 3))))  # float, empty
+    numpy_vox, torch_vox = Voxelizer(scene, backend='numpy'), Voxelizer(scene, backend='torch')
+    batch = numpy_vox.voxelize_batch(clouds)                                  # (4, 10, 7, 7, 7)
+    assert torch.equal(batch, torch_vox.voxelize_batch(clouds))
+    for b, (pts, colors) in enumerate(clouds):
+        single = numpy_vox.voxelize(pts, colors)
+        assert torch.equal(batch[b], single.grid)
+        assert torch.equal(batch[b], torch.from_numpy(_float32_oracle(pts, colors, scene)[0]))
+    assert not batch[2].any() and batch[0].any()
+    empty = numpy_vox.voxelize(*clouds[2])
+    assert (empty.num_points, empty.num_occupied, empty.num_out_of_bounds) == (0, 0, 0)
+
+
+def test_points_that_overflow_the_finite_check_sum_are_accepted():
+    # float32 sum of these is inf although every coordinate is finite: the mask decides.
+    pts = np.array([[3e38, 0.0, 0.0], [3e38, 0.0, 0.0], [0.3, 1.2, 3.5]], dtype=np.float32)
+    colors = np.zeros((3, 3), dtype=np.uint8)
+    for backend in ('numpy', 'torch'):
+        result = Voxelizer(SMALL, backend=backend).voxelize(pts, colors)
+        assert result.num_out_of_bounds == 2 and result.num_occupied == 1
+        assert torch.nonzero(result.grid[9]).tolist() == [[1, 2, 3]]
+
+
+def test_float_colours_are_not_modified_in_place_and_bad_backends_are_named():
+    pts, colors = _random_cloud(SMALL, 100, seed=5)
+    as_float = colors.astype(np.float32) / 255.0
+    before = as_float.copy()
+    Voxelizer(SMALL).voxelize(pts, as_float)
+    assert np.array_equal(as_float, before)
+    with pytest.raises(ValueError, match="backend 'jax'"):
+        Voxelizer(SMALL, backend='jax')
+    with pytest.raises(ValueError, match="'numpy' runs on the CPU only"):
+        Voxelizer(SMALL, device='meta', backend='numpy')

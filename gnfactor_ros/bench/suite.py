@@ -1,7 +1,8 @@
 """The `gnfactor bench` suite: each case is timed next to a reference measured in the same run.
 
-- voxelizer: the keyframe pipeline's cloud -> grid stage (torch scatter) vs the plain
-  reference, on 128x128 and 640x480 clouds of its frame -> cloud stage;
+- voxelizer: the keyframe pipeline's cloud -> grid stage vs the plain reference, on 128x128 and
+  640x480 clouds of its frame -> cloud stage, per config; and the CPU's numpy path vs the torch
+  path (the previous implementation) at 640x480, interleaved;
 - attention: fused scaled_dot_product_attention vs einsum attention of the Perceiver's shapes;
 - policy forward (select_action's network pass) at the paper and cpu configs;
 - one training step (forward, backward, LAMB) at both configs;
@@ -18,9 +19,11 @@ import torch
 from gnfactor_ros.bench.flops import forward_flops
 from gnfactor_ros.bench.motion import bench_motion
 from gnfactor_ros.bench.sim import bench_sim
-from gnfactor_ros.bench.timing import BenchSettings, measure, Row, Timing
+from gnfactor_ros.bench.timing import (BenchSettings, measure, measure_interleaved, Row,
+                                       Timing)
 from gnfactor_ros.core.camera import CameraIntrinsics
 from gnfactor_ros.core.synthetic_scene import render_tabletop
+from gnfactor_ros.core.voxelizer import Voxelizer
 from gnfactor_ros.core.voxelizer_reference import reference_voxelize
 from gnfactor_ros.model.attention import Attention
 from gnfactor_ros.model.batch import BatchKey, random_batch
@@ -34,24 +37,40 @@ CAMERA_HZ = 30.0
 
 
 def bench_voxelizer(settings: BenchSettings) -> list[Row]:
-    scene = load_config(settings.configs[0]).scene
-    frame_to_cloud, cloud_to_grid = FrameToCloud(), CloudToGrid(scene, device=settings.device)
+    """Per config (paper 100^3, cpu 40^3): the keyframe pipeline's cloud -> grid stage vs the
+    plain reference at each cloud size, and at the largest the CPU's numpy path vs the torch
+    path (the previous implementation), interleaved in one loop."""
+    frame_to_cloud = FrameToCloud()
     sizes = ((64, 48),) if settings.quick else ((128, 128), (640, 480))
     rows = []
-    for width, height in sizes:
-        frame = render_tabletop(width, height, scene=scene)
-        intrinsics = CameraIntrinsics.from_matrix(frame.intrinsics, width=width, height=height)
-        cloud = frame_to_cloud.deproject(frame.rgb, frame.depth, intrinsics, frame.camera_to_base)
-        points = torch.as_tensor(cloud.points, device=settings.device)               # (M, 3)
-        colors = torch.as_tensor(cloud.colors, device=settings.device)               # (M, 3)
-        fast = measure(lambda: cloud_to_grid.voxelize(points, colors), repeats=settings.repeats)
-        slow = measure(lambda: reference_voxelize(cloud.points, cloud.colors, scene),
-                       repeats=settings.slow_repeats, warmup=0)
-        rate = 1.0 / fast.median_s
-        verdict = 'keeps up' if rate >= CAMERA_HZ else 'TOO SLOW'
-        rows.append(Row('voxelizer', f'{width}x{height} ({len(points)} pts, N={scene.voxel_size})',
-                        fast, 'plain reference', slow,
-                        f'{rate:.0f} Hz: {verdict} with a {CAMERA_HZ:.0f} Hz camera'))
+    for name in settings.configs:
+        scene = load_config(name).scene
+        cloud_to_grid = CloudToGrid(scene, device=settings.device)
+        for width, height in sizes:
+            frame = render_tabletop(width, height, scene=scene)
+            intrinsics = CameraIntrinsics.from_matrix(frame.intrinsics, width=width,
+                                                      height=height)
+            cloud = frame_to_cloud.deproject(frame.rgb, frame.depth, intrinsics,
+                                             frame.camera_to_base)
+            points = torch.as_tensor(cloud.points, device=settings.device)           # (M, 3)
+            colors = torch.as_tensor(cloud.colors, device=settings.device)           # (M, 3)
+            case = f'{width}x{height} ({len(points)} pts, N={scene.voxel_size})'
+            fast = measure(lambda: cloud_to_grid.voxelize(points, colors),
+                           repeats=settings.repeats)
+            slow = measure(lambda: reference_voxelize(cloud.points, cloud.colors, scene),
+                           repeats=settings.slow_repeats, warmup=0)
+            rate = 1.0 / fast.median_s
+            verdict = 'keeps up' if rate >= CAMERA_HZ else 'TOO SLOW'
+            rows.append(Row('voxelizer', case, fast, 'plain reference', slow,
+                            f'{rate:.0f} Hz: {verdict} with a {CAMERA_HZ:.0f} Hz camera'))
+        if cloud_to_grid.voxelizer.backend == 'numpy':
+            torch_path = Voxelizer(scene, device=settings.device, backend='torch')
+            numpy_s, torch_s = measure_interleaved(
+                lambda: cloud_to_grid.voxelize(points, colors),
+                lambda: torch_path.voxelize(points, colors), repeats=4 * settings.repeats)
+            rows.append(Row('voxelizer', f'{case}, numpy path', numpy_s,
+                            'torch path (previous), interleaved', torch_s,
+                            f'bit-identical grids; torch {torch.get_num_threads()} threads'))
     return rows
 
 

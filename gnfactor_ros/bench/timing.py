@@ -59,6 +59,26 @@ def measure(fn: Callable[[], object], *, repeats: int, warmup: int = 1) -> Timin
     return Timing(median_s=statistics.median(samples), min_s=min(samples), repeats=repeats)
 
 
+def measure_interleaved(first: Callable[[], object], second: Callable[[], object], *,
+                        repeats: int, warmup: int = 1) -> tuple[Timing, Timing]:
+    """Medians of first() and second() run alternately: on a loaded machine both see the same
+    load, so their ratio means more than two back-to-back medians."""
+    for _ in range(warmup):
+        first()
+        second()
+    samples: tuple[list[float], list[float]] = ([], [])
+    for _ in range(repeats):
+        for fn, times in zip((first, second), samples):
+            if torch.cuda.is_available():
+                torch.cuda.synchronize()
+            start = time.perf_counter()
+            fn()
+            if torch.cuda.is_available():
+                torch.cuda.synchronize()
+            times.append(time.perf_counter() - start)
+    return timing_of(samples[0]), timing_of(samples[1])
+
+
 @dataclass(frozen=True)
 class Row:
     """One benchmark line: a case, its reference, and what the ratio means."""
