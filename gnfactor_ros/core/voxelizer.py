@@ -24,8 +24,9 @@ numpy path on the CPU (measured on the 2-core machine, 188k points at 100^3, iss
 - torch's intra-op threads: with both cores busy (trainings at nice 19) every parallel op waits
   for its second thread; the torch path took 10x longer at 2 threads than at 1. numpy ops run on
   the calling thread only.
-- torch.zeros of the 40 MB (10, 100^3) grid fills freshly faulted pages (half the old time);
-  np.zeros gets them zeroed by the kernel (calloc).
+- torch.zeros of the 40 MB (10, 100^3) grid took 28-37 ms (page faults + a fill); np.zeros
+  (calloc) took about 8 with runtime.keep_freed_memory (one memset of reused heap memory), and
+  that memset is now the largest single cost at 100^3.
 - numpy broadcasting (M, 3) - (3,) runs an inner loop of length 3; the bins are computed on the
   flat (3M,) coordinates against tiled constants instead (SIMD loops, 5x faster).
 """
