@@ -9,6 +9,8 @@ bag_play:
     exclude_topics: []
     remap: []                      # e.g. ['/front/color/image_raw:=/replay/front/image']
     start_delay_s: 1.0             # let subscribers match the new publishers first
+    wait_for_subscribers: []       # e.g. [/instruction]: play once the policy listens
+    ready_timeout_s: 120.0         # then play anyway, naming the topics nobody listens to
     restamp: false                 # true: header stamps shifted to the play start (now)
     pause_between_bags_s: 0.0
     exit_when_done: true           # exit 0 after the last bag

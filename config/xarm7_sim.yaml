@@ -27,4 +27,9 @@ xarm7_sim:
     # joint states keep their 100 Hz on a loaded machine, the cameras drop frames instead.
     max_camera_lag_s: 0.1
     results_path: ''              # YAML of every episode and the success rates, at the end
-    start_delay_s: 0.0            # wait before the first episode (other nodes start up)
+    # Readiness by signal: the first episode starts once each of these topics (published by
+    # this node) has a subscriber; the sim profile names the policy's step requests, the
+    # executor's joint states and camera_ingest's images. Then start_delay_s.
+    wait_for_subscribers: []
+    ready_timeout_s: 120.0        # then start anyway, naming the topics nobody listens to
+    start_delay_s: 0.0            # wait before the first episode (after the subscribers)

@@ -47,14 +47,16 @@ def play_config(**overrides) -> BagPlayConfig:
     return load_node_config(BagPlayConfig, 'bag_play', values)
 
 
-def run_player(config: BagPlayConfig, *, publish_cost_s: float = 0.0, wall_ns=lambda: 0):
-    clock, health, published, status = FakeClock(), Health('bag_play'), [], []
+def run_player(config: BagPlayConfig, *, publish_cost_s: float = 0.0, wall_ns=lambda: 0,
+               subscribers=None, clock=None, said=None):
+    clock, health, published, status = clock or FakeClock(), Health('bag_play'), [], []
 
     def publish(topic, raw):
         published.append((clock(), topic, raw))
         clock.now += publish_cost_s
     player = Player(config, plan_playback(config), publish, status=status.append,
-                    health=health, wall_ns=wall_ns, clock=clock, sleep=clock.sleep)
+                    health=health, wall_ns=wall_ns, clock=clock, sleep=clock.sleep,
+                    subscribers=subscribers, say=(said if said is not None else []).append)
     start = clock()
     assert player.run() is True
     return start, published, [parse_status(m) for m in status], health
@@ -82,6 +84,31 @@ def test_player_publishes_every_message_at_its_due_time():
     assert health.stats('lateness').p95_ms == pytest.approx(0.0, abs=1e-6)
     assert [s['state'] for s in status] == ['playing', 'done']
     assert status[-1]['messages'] == len(bag) and status[-1]['count'] == 1
+
+
+def test_playback_starts_once_the_subscribers_are_there_then_the_start_delay():
+    from gnfactor_ros.suite.waiting import SubscriberWait
+    clock, said = FakeClock(), []
+    # The policy subscribes /instruction 3 s after bag_play starts (its model loaded).
+    count = {'/instruction': lambda: int(clock() >= 103.0), FRONT: lambda: 1}
+    wait = SubscriberWait(('/instruction', FRONT), lambda t: count[t](), clock(), timeout_s=60)
+    config = play_config(start_delay_s=0.5, wait_for_subscribers=['/instruction', FRONT])
+    start, published, _, health = run_player(config, subscribers=wait, clock=clock, said=said)
+    assert published[0][0] >= 103.5                    # ready at 103, then the 0.5 s delay
+    assert published[0][0] < 103.5 + 0.1                # ... and not much later
+    assert said == [f'every subscriber is there after 3.0 s (/instruction, {FRONT})']
+    assert health.info['waited_for_subscribers_s'] == '3.0'
+    # Nobody ever listens: it plays anyway after ready_timeout_s, naming the topic.
+    clock, said = FakeClock(), []
+    wait = SubscriberWait(('/instruction',), lambda t: 0, clock(), timeout_s=7.0)
+    _, published, _, _ = run_player(play_config(wait_for_subscribers=['/instruction']),
+                                    subscribers=wait, clock=clock, said=said)
+    assert published[0][0] >= 107.0
+    assert said[0].startswith('waiting for a subscriber on /instruction (5 s)')
+    assert said[-1] == 'starting anyway after 7 s: no subscriber yet on /instruction'
+    with pytest.raises(ValueError, match=r"wait_for_subscribers \['/moon'\]: not among the "
+                                         'topics it plays'):
+        plan_playback(play_config(wait_for_subscribers=['/moon']))
 
 
 def test_a_slow_publisher_skips_nothing_and_counts_lateness():

@@ -87,11 +87,13 @@ def _kill_leftovers(pids):
 def test_replay_of_one_bag_ends_by_itself_with_a_summary(tmp_path):
     # Half speed: on a loaded 2-core machine the policy's answer can take a second,
     # and the demo's last step starts 0.5 s before the bag ends (msgs_doc/protocol.md).
+    # No start delay to guess: bag_play plays once the policy (model loaded) and camera_ingest
+    # subscribe (the profile's wait_for_subscribers).
     launch = _launch(tmp_path, 'replay', '--bag', 'push_button_v00_s0000', '--set',
-                     'bag_play.start_delay_s=4.0', '--set', 'suite_monitor.finish_grace_s=2',
-                     '--set', 'bag_play.rate=0.5')
+                     'suite_monitor.finish_grace_s=2', '--set', 'bag_play.rate=0.5')
     output = launch.communicate(timeout=240)[0]
     assert launch.returncode == 0, output[-4000:]
+    assert 'every subscriber is there after' in output, output[-4000:]
     assert 'suite_monitor finished (exit code 0)' in output
     assert 'model: checkpoint package://gnfactor_ros/models/cpu/gnfactor.pt' in output
     summary = yaml.safe_load((tmp_path / 'run' / 'summary.yaml').read_text())
@@ -227,6 +229,8 @@ def test_sim_profile_closes_the_loop_and_scores_an_episode(tmp_path):
     output = launch.communicate(timeout=240)[0]
     assert launch.returncode == 0, output[-4000:]
     assert 'xarm7_sim finished (exit code 0)' in output
+    # The episode began once the policy, the executor and camera_ingest listened.
+    assert 'every subscriber is there after' in output, output[-4000:]
     summary = yaml.safe_load((tmp_path / 'run' / 'summary.yaml').read_text())
     assert summary['episodes'] == 1 and 'push_button' in summary['per_task_success']
     assert output.count('all episodes done') == 1, output[-4000:]

@@ -38,3 +38,23 @@ def test_a_stream_that_stops_is_missing_again_a_latched_input_is_not():
     assert watch.report(106.0) == 'waiting for joint states on /xarm/joint_states (none for 5 s)'
     with pytest.raises(KeyError, match='camera'):
         watch.seen('camera', 106.0)
+
+
+def test_subscriber_wait_goes_once_every_topic_is_listened_to_or_after_the_timeout():
+    from gnfactor_ros.suite.waiting import SubscriberWait
+    counts = {'/a': 0, '/b': 1}
+    wait = SubscriberWait(('/a', '/b'), counts.get, 0.0, timeout_s=30.0, every_s=5.0)
+    assert wait.poll(1.0) == (False, None)
+    assert wait.poll(5.0) == (False, 'waiting for a subscriber on /a (5 s)')
+    assert wait.poll(6.0) == (False, None)                  # said at most every 5 s
+    counts['/a'] = 2
+    go, line = wait.poll(7.5)
+    assert go and line == 'every subscriber is there after 7.5 s (/a, /b)'
+    counts['/a'] = 0                                         # once go, always go
+    assert wait.poll(8.0) == (True, None) and wait.waited_s == 7.5
+    never = SubscriberWait(('/a',), lambda t: 0, 0.0, timeout_s=30.0)
+    assert never.poll(29.9)[0] is False
+    assert never.poll(30.0) == (True, 'starting anyway after 30 s: no subscriber yet on /a')
+    forever = SubscriberWait(('/a',), lambda t: 0, 0.0, timeout_s=0.0)
+    assert forever.poll(1e6)[0] is False
+    assert SubscriberWait((), lambda t: 0, 0.0, timeout_s=1.0).poll(0.0) == (True, None)

@@ -11,7 +11,10 @@ nodes:
   bag_play:
     bag: bags
     restamp: true                  # stamps are 'now': latencies measured, staleness checked
-    start_delay_s: 6.0             # the policy loads its model and language encoder first
+    # Readiness by signal: the policy subscribes /instruction and the gripper states once its
+    # model and language encoder are loaded, camera_ingest the colour images when it is up.
+    wait_for_subscribers: [/instruction, /xarm/gripper_states, /front/color/image_raw]
+    start_delay_s: 0.5             # after that: the latched topics' late joiners match too
     pause_between_bags_s: 1.0
     topics: [/front/color/image_raw, /front/color/camera_info,
              /front/aligned_depth_to_color/image_raw, /front/aligned_depth_to_color/camera_info,

@@ -14,3 +14,5 @@ nodes:
     tasks: [push_button, open_drawer, slide_block, put_block_in_box, stack_blocks, turn_tap]
     episodes_per_task: 1
     max_steps: 10
+    # Start once the policy (model loaded), the executor and camera_ingest listen.
+    wait_for_subscribers: [/gnfactor/step_request, /xarm/joint_states, /front/color/image_raw]

@@ -7,6 +7,9 @@ bytes (never deserialized). The Player runs on a worker thread while the main th
 sleeping to each message's due time and reading the mcap never delay the executor
 (diagnostics, shutdown), and rclpy publishers are thread safe.
 
+With wait_for_subscribers, playback starts once each of those topics has a subscriber (the
+policy subscribes /instruction once its model is loaded), then start_delay_s.
+
 A bad bag in a folder (data.bag_check.BadBag) is logged with its reason, counted (bags_bad in
 /diagnostics) and skipped; the rest play. A bad bag given alone cannot start the node.
 """
@@ -15,6 +18,7 @@ from __future__ import annotations
 
 import sys
 import threading
+import time
 import traceback
 
 from rclpy.duration import Duration
@@ -26,6 +30,7 @@ from gnfactor_ros.ros.node import message_class, run_node, StartupError, SuiteNo
 from gnfactor_ros.suite.bag_play import BagPlayConfig, plan_playback
 from gnfactor_ros.suite.bag_player import Player
 from gnfactor_ros.suite.protocol import BAG_PLAY_STATUS
+from gnfactor_ros.suite.waiting import SubscriberWait
 
 ACK_TIMEOUT_S = 2.0
 
@@ -50,9 +55,14 @@ class BagPlay(SuiteNode):
         for bad in plan.bad:
             self.get_logger().error(f'skipping {bad}')
             self.health.count('bags_bad')
-        self.player = Player(self.config, plan, self._publish, status=self._status,
+        c = self.config
+        subscribers = SubscriberWait(
+            c.wait_for_subscribers, lambda t: self._outputs[t].get_subscription_count(),
+            time.monotonic(), timeout_s=c.ready_timeout_s) if c.wait_for_subscribers else None
+        self.player = Player(c, plan, self._publish, status=self._status,
                              health=self.health, wall_ns=self.now_ns,
-                             report=self.get_logger().error)
+                             report=self.get_logger().error, subscribers=subscribers,
+                             say=self.get_logger().info)
         self._thread = threading.Thread(target=self._play, name='bag_play', daemon=True)
         self._thread.start()
         self.get_logger().info(

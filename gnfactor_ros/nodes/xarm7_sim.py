@@ -5,7 +5,9 @@ Thin over gnfactor_ros.sim.live (StandInArm, LiveCell) and gnfactor_ros.suite.ep
 emergency stop; publishes /xarm/joint_states, /xarm/gripper_states, /xarm/tcp_pose (100 Hz).
 With scene 'cell' it also publishes the cameras, /instruction, /calibration,
 /sim/object_descriptions and /sim/episode (msgs_doc/topics.md), runs the episodes through
-/gnfactor/step_request and /gnfactor/motion_status, writes results_path and exits 0 at the end.
+/gnfactor/step_request and /gnfactor/motion_status, writes results_path and exits 0 at the
+end. The first episode starts once every topic of wait_for_subscribers has a subscriber
+(readiness by signal), then start_delay_s.
 Stamps are the node clock (scene: the episode's start on the node clock + sim time).
 A trajectory runs from its header stamp, and one that is stale, superseded by a stop, too far
 ahead, or beyond the joint limits is refused with its cause (sim/live.py, motion/standin.py).
@@ -16,6 +18,7 @@ refused: it halts the arm where it is, and the log line says when its point was 
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
 
 import yaml
@@ -30,6 +33,7 @@ from gnfactor_ros.sim import recorder
 from gnfactor_ros.sim.config import load_sim_config
 from gnfactor_ros.sim.live import LiveCell, MAX_ADVANCE_S, StandInArm, XArm7SimConfig
 from gnfactor_ros.suite.episodes import episode_plan, SceneEpisodes
+from gnfactor_ros.suite.waiting import SubscriberWait
 from gnfactor_ros.suite.protocol import (GRIPPER_COMMAND, MOTION_STATUS, MotionStatus,
                                          STEP_REQUEST, TRAJECTORY)
 from gnfactor_ros.core.rejection import Rejected
@@ -68,7 +72,14 @@ class XArm7SimNode(SuiteNode):
         self.emergency_stop_subscription(self._on_estop)
         if self.runner is not None:
             self.raw_subscription(MOTION_STATUS, messages.STRING, qos.STATUS, self._on_status)
-        self._started_ns = self.now_ns()
+        unknown = [t for t in c.wait_for_subscribers if t not in self._out]
+        if unknown:
+            raise StartupError(f'wait_for_subscribers {unknown}: not among the topics this '
+                               f'node publishes {sorted(self._out)}')
+        self._subscribers = SubscriberWait(
+            c.wait_for_subscribers, lambda t: self._out[t].publisher.get_subscription_count(),
+            time.monotonic(), timeout_s=c.ready_timeout_s)
+        self._ready_ns: int | None = None
         self._running = False
         self._finished = False             # all episodes done: said and written once
         self.create_timer(period, lambda: self.guarded(self._tick, where='timer'))
@@ -107,7 +118,14 @@ class XArm7SimNode(SuiteNode):
             self._report()
             return
         if not self._running:
-            if now - self._started_ns < self.config.start_delay_s * 1e9:
+            if self._ready_ns is None:
+                go, line = self._subscribers.poll(time.monotonic())
+                if line:
+                    self.get_logger().info(line)
+                if not go:
+                    return
+                self._ready_ns = now
+            if now - self._ready_ns < self.config.start_delay_s * 1e9:
                 return
             self._running = True
             self._publish(self.runner.start(now))

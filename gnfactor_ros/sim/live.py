@@ -94,7 +94,13 @@ class XArm7SimConfig:
     max_start_ahead_s: float = param('a trajectory starting further in the future than this '
                                      'is refused')
     results_path: str = param("cell: YAML results file written at the end ('' = none)")
-    start_delay_s: float = param('cell: wait this long before the first episode')
+    start_delay_s: float = param('cell: wait this long before the first episode (after the '
+                                 'subscribers of wait_for_subscribers are there)')
+    wait_for_subscribers: tuple[str, ...] = param(
+        'cell: topics this node publishes that must each have a subscriber before the first '
+        'episode (the policy subscribes its step requests once its model is loaded)')
+    ready_timeout_s: float = param('cell: start anyway after waiting this long for those '
+                                   'subscribers, naming the missing ones (0 = wait for ever)')
 
     def __post_init__(self) -> None:
         if self.scene not in SCENES:
@@ -104,6 +110,9 @@ class XArm7SimConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f'{name}={value}: expected a finite number > 0')
+        if not (math.isfinite(self.ready_timeout_s) and self.ready_timeout_s >= 0):
+            raise ValueError(f'ready_timeout_s={self.ready_timeout_s}: expected a finite '
+                             'number >= 0')
         if self.max_steps < 1 or self.episodes_per_task < 1 or self.start_delay_s < 0:
             raise ValueError(f'max_steps={self.max_steps}, episodes_per_task='
                              f'{self.episodes_per_task}, start_delay_s={self.start_delay_s}: '

@@ -46,21 +46,28 @@ class BagPlayConfig:
     topics: tuple[str, ...] = param('topics to play (names in the bag); empty = all')
     exclude_topics: tuple[str, ...] = param('topics not to play (names in the bag)')
     remap: tuple[str, ...] = param("'from:=to' entries: publish bag topic `from` as `to`")
-    start_delay_s: float = param('wait after creating publishers, so subscribers can match')
+    start_delay_s: float = param('wait after creating publishers (and after the subscribers of '
+                                 'wait_for_subscribers are there), so subscribers can match')
+    wait_for_subscribers: tuple[str, ...] = param(
+        'played topics (as published, after remap) that must each have a subscriber before '
+        'playback starts: the nodes downstream subscribe once they are ready (the policy after '
+        'loading its model), the signal a fixed delay only guesses')
+    ready_timeout_s: float = param('play anyway after waiting this long for those subscribers, '
+                                   'naming the missing ones (0 = wait for ever)')
     restamp: bool = param('shift every header stamp by (play start wall time - bag start)')
     pause_between_bags_s: float = param('pause between consecutive bags (and loops)')
     exit_when_done: bool = param('exit with code 0 after the last bag (ignored with loop)')
 
     def __post_init__(self) -> None:
-        for name in ('rate', 'start_delay_s', 'pause_between_bags_s'):
+        for name in ('rate', 'start_delay_s', 'pause_between_bags_s', 'ready_timeout_s'):
             value = getattr(self, name)
             if not math.isfinite(value) or value < 0 or (name == 'rate' and value == 0):
                 raise ValueError(f'bag_play {name}={value!r}: expected a finite number '
                                  f'{"> 0" if name == "rate" else ">= 0"}')
         if not self.bag.strip():
             raise ValueError("bag_play bag='': expected a bag path")
-        for name in (*self.topics, *self.exclude_topics):
-            check_topic(name, 'bag_play topics/exclude_topics')
+        for name in (*self.topics, *self.exclude_topics, *self.wait_for_subscribers):
+            check_topic(name, 'bag_play topics/exclude_topics/wait_for_subscribers')
         parse_remaps(self.remap)
 
 
@@ -197,6 +204,10 @@ def plan_playback(config: BagPlayConfig, cwd: Path | None = None) -> PlayPlan:
                 raise ValueError(f'topic {out}: {first.msgtype} in one bag, '
                                  f'{by_name[name].msgtype} in {bag.path}')
             sources[name] = out
+    unplayed = [t for t in config.wait_for_subscribers if t not in outputs]
+    if unplayed:
+        raise ValueError(f'bag_play wait_for_subscribers {unplayed}: not among the topics it '
+                         f'plays {sorted(outputs)}')
     return PlayPlan(bags, outputs, sources, bad)
 
 

@@ -24,9 +24,11 @@ from gnfactor_ros.data.bag_check import BadBag, open_bag, raw_messages
 from gnfactor_ros.suite.bag_play import (BagInfo, BagPlayConfig, HEADER_TYPES, PlayPlan,
                                          PlaySchedule, restamp_cdr)
 from gnfactor_ros.suite.health import Health
+from gnfactor_ros.suite.waiting import SubscriberWait
 
 LOG = logging.getLogger(__name__)
 PLAYING, DONE = 'playing', 'done'
+POLL_S = 0.05                 # how often the subscriber counts are looked at before playing
 STATUS_KEYS = ('state', 'bag', 'index', 'count', 'offset_ns', 'messages', 'bag_start_ns',
                'rate')
 
@@ -56,7 +58,9 @@ class Player:
                  health: Health, wall_ns: Callable[[], int],
                  clock: Callable[[], float] = time.monotonic,
                  sleep: Callable[[float], bool] | None = None,
-                 report: Callable[[str], None] = LOG.error) -> None:
+                 report: Callable[[str], None] = LOG.error,
+                 subscribers: SubscriberWait | None = None,
+                 say: Callable[[str], None] = LOG.info) -> None:
         self.config = config
         self.plan = plan
         self.publish = publish
@@ -67,6 +71,8 @@ class Player:
         self._stop = threading.Event()
         self._sleep = sleep or self._stop.wait  # sleep(s) -> True when stopped meanwhile
         self.report = report                  # one line per bag found bad while playing
+        self.subscribers = subscribers        # readiness: who must listen before it plays
+        self.say = say
         self.published = 0
         self.bad: list[BadBag] = []
 
@@ -79,7 +85,8 @@ class Player:
 
     def run(self) -> bool:
         config, bags = self.config, self.plan.bags
-        if self._sleep(config.start_delay_s) or self.stopped:
+        if not self._wait_for_subscribers() or self._sleep(config.start_delay_s) \
+                or self.stopped:
             return False
         last, offset = bags[-1], 0
         first = True
@@ -96,6 +103,20 @@ class Player:
                 break
         self.status(status_message(DONE, str(last.path), len(bags) - 1, len(bags), offset,
                                    self.published))
+        return True
+
+    def _wait_for_subscribers(self) -> bool:
+        """Until every wait_for_subscribers topic is listened to (or ready_timeout_s); False
+        when stopped meanwhile."""
+        while self.subscribers is not None:
+            go, line = self.subscribers.poll(self.clock())
+            if line:
+                self.say(line)
+            if go:
+                self.health.info['waited_for_subscribers_s'] = f'{self.subscribers.waited_s:.1f}'
+                return True
+            if self._sleep(POLL_S) or self.stopped:
+                return False
         return True
 
     def _play(self, index: int, bag: BagInfo) -> int | None:
