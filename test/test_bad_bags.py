@@ -26,7 +26,7 @@ from gnfactor_ros.launch.profiles import load_profile
 from gnfactor_ros.launch.summary import format_summary
 from gnfactor_ros.model.config import load_config
 from gnfactor_ros.ros import qos
-from gnfactor_ros.suite.bag_play import BagPlayConfig, plan_playback
+from gnfactor_ros.suite.bag_play_plan import BagPlayConfig, plan_playback
 from gnfactor_ros.suite.bag_player import parse_status, Player
 from gnfactor_ros.suite.health import Health
 from gnfactor_ros.data.demo_steps import demo_episode

@@ -13,9 +13,10 @@ from gnfactor_ros.data import messages, topics
 from gnfactor_ros.data.bag_reader import read_messages
 from gnfactor_ros.data.calibration import Calibration
 from gnfactor_ros.sim.camera_load_bag import write_camera_load_bag
-from gnfactor_ros.suite.bag_play import (BagPlayConfig, bag_info, bag_sequence, HEADER_TYPES,
-                                         parse_remaps, plan_playback, PlaySchedule,
-                                         resolve_bag, restamp_cdr, select_topics)
+from gnfactor_ros.suite.bag_play_plan import (BagPlayConfig, bag_info, bag_sequence,
+                                              HEADER_TYPES, parse_remaps, plan_playback,
+                                              PlaySchedule, resolve_bag, restamp_cdr,
+                                              select_topics)
 from gnfactor_ros.suite.bag_player import parse_status, Player
 from gnfactor_ros.suite.bag_record import (BagRecordConfig, contract_spec, prepare_output,
                                            record_topics, Recorder, subscription_qos)
@@ -324,7 +325,7 @@ def test_camera_load_bag_is_readable_at_its_size_and_rate(tmp_path):
 
 def test_restamp_at_half_rate_spreads_stamps_like_the_playback():
     """At rate 0.5 a message 1 s into the bag is published 2 s after the start: its stamp too."""
-    from gnfactor_ros.suite.bag_play import played_stamp
+    from gnfactor_ros.suite.bag_play_plan import played_stamp
     start, offset = 1_700_000_000 * NS, 97 * NS
     image = messages.image(np.zeros((2, 2, 3), np.uint8), 'rgb8', start + NS, 'f')
     raw = restamp_cdr(messages.serialize(image), offset, bag_start_ns=start, rate=0.5)

@@ -321,7 +321,7 @@ class CameraRig:
     def __init__(self, env: FaultEnv) -> None:
         from gnfactor_ros.data.clouds import POINT_CLOUD2
         from gnfactor_ros.paths import share_dir
-        from gnfactor_ros.ros.suite_bench import load_inputs
+        from gnfactor_ros.bench.suite_dds import load_inputs
         self.env = env
         inputs = load_inputs(share_dir('bags') / CAMERA_BAG, 1)
         self.frame = inputs.frames[0]

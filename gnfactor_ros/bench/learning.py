@@ -211,7 +211,7 @@ def evaluate_policy(config: LearningBenchConfig, name: str, checkpoint: Path,
                     heldout: list[Path]) -> tuple[EvalResults, dict | None]:
     """Closed loop + offline, or the saved results of the same checkpoint and settings."""
     from gnfactor_ros.model.checkpoint import read_checkpoint
-    from gnfactor_ros.suite.bag_play import bag_sequence
+    from gnfactor_ros.suite.bag_play_plan import bag_sequence
     from gnfactor_ros.training.evaluate import (CheckpointPolicy, demo_variations, evaluate,
                                                 offline_metrics)
     variations = (demo_variations(bag_sequence(config.bags)) if config.variations == 'demos'
@@ -252,7 +252,7 @@ def success_curve(config: LearningBenchConfig, name: str) -> list[dict]:
     curve_episodes per task on seed 0, the train variant; each point is saved to
     OUT/<name>/curve.json and reused while its settings hold.
     """
-    from gnfactor_ros.suite.bag_play import bag_sequence
+    from gnfactor_ros.suite.bag_play_plan import bag_sequence
     from gnfactor_ros.training.evaluate import CheckpointPolicy, demo_variations, evaluate
     if config.curve_episodes == 0:
         return []

@@ -231,8 +231,8 @@ def _translation_head_row(config: GNFactorConfig, settings: BenchSettings) -> Ro
 
 
 def bench_suite_latency(settings: BenchSettings) -> list[Row]:
-    """The node suite through DDS vs in process (gnfactor_ros/ros/suite_bench.py)."""
-    from gnfactor_ros.ros.suite_bench import bench_node_suite
+    """The node suite through DDS vs in process (gnfactor_ros/bench/suite_dds.py)."""
+    from gnfactor_ros.bench.suite_dds import bench_node_suite
     rows = []
     for index, name in enumerate(settings.configs):
         frames = settings.repeats * 4 if name == 'cpu' else settings.slow_repeats + 1

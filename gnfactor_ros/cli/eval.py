@@ -71,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
           f'{len(args.seeds)} seeds x variants {args.variants}')
     variations = None
     if args.demo_variations is not None:
-        from gnfactor_ros.suite.bag_play import bag_sequence, resolve_bag
+        from gnfactor_ros.suite.bag_play_plan import bag_sequence, resolve_bag
         from gnfactor_ros.training.evaluate import demo_variations
         variations = demo_variations(bag_sequence(resolve_bag(str(args.demo_variations))))
         print(f'variations of the demo bags in {args.demo_variations}: {variations}')
@@ -83,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
         if predictor is None:
             print('offline metrics: skipped (the do-nothing policy predicts no keyframes)')
         else:
-            from gnfactor_ros.suite.bag_play import bag_sequence, resolve_bag
+            from gnfactor_ros.suite.bag_play_plan import bag_sequence, resolve_bag
             from gnfactor_ros.training.evaluate import offline_metrics
             bags = bag_sequence(resolve_bag(str(args.bags)))
             offline = offline_metrics(predictor, bags, progress=progress)

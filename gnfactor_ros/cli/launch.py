@@ -39,7 +39,7 @@ def check_replay_bags(profile: Profile) -> list[str]:
     if 'bag_play' not in profile.nodes:
         return []
     from gnfactor_ros.data.bag_check import refuse_if_none_readable, split_bad
-    from gnfactor_ros.suite.bag_play import BagPlayConfig, bag_sequence, resolve_bag
+    from gnfactor_ros.suite.bag_play_plan import BagPlayConfig, bag_sequence, resolve_bag
     config = load_node_config(BagPlayConfig, 'bag_play', profile.nodes['bag_play'])
     paths = bag_sequence(resolve_bag(config.bag))
     good, bad = split_bad(paths)

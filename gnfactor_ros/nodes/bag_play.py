@@ -1,7 +1,7 @@
 """bag_play: `ros2 bag play` for rosbag2 mcap bags (one, a .mcap, or a folder of episodes).
 
-Thin over gnfactor_ros.suite.bag_play (plan, restamp, schedule) and suite.bag_player (the
-loop). Every topic gets a publisher with the QoS offered in the bag's metadata, so latched
+Thin over gnfactor_ros.suite.bag_play_plan (plan, restamp, schedule) and suite.bag_player
+(the loop). Every topic gets a publisher with the QoS offered in the bag's metadata, so latched
 topics (/instruction, /calibration) are transient local again, and publishes the bag's CDR
 bytes (never deserialized). The Player runs on a worker thread while the main thread spins:
 sleeping to each message's due time and reading the mcap never delay the executor
@@ -27,7 +27,7 @@ from rclpy.qos import ReliabilityPolicy
 from gnfactor_ros.data import messages
 from gnfactor_ros.ros import qos
 from gnfactor_ros.ros.node import message_class, run_node, StartupError, SuiteNode
-from gnfactor_ros.suite.bag_play import BagPlayConfig, plan_playback
+from gnfactor_ros.suite.bag_play_plan import BagPlayConfig, plan_playback
 from gnfactor_ros.suite.bag_player import Player
 from gnfactor_ros.suite.protocol import BAG_PLAY_STATUS
 from gnfactor_ros.suite.waiting import SubscriberWait

@@ -21,8 +21,8 @@ import yaml
 
 from gnfactor_ros.data import messages
 from gnfactor_ros.data.bag_check import BadBag, open_bag, raw_messages
-from gnfactor_ros.suite.bag_play import (BagInfo, BagPlayConfig, HEADER_TYPES, PlayPlan,
-                                         PlaySchedule, restamp_cdr)
+from gnfactor_ros.suite.bag_play_plan import (BagInfo, BagPlayConfig, HEADER_TYPES,
+                                              PlayPlan, PlaySchedule, restamp_cdr)
 from gnfactor_ros.suite.health import Health
 from gnfactor_ros.suite.waiting import SubscriberWait
 
@@ -36,7 +36,7 @@ STATUS_KEYS = ('state', 'bag', 'index', 'count', 'offset_ns', 'messages', 'bag_s
 def status_message(state: str, bag: str, index: int, count: int, offset_ns: int,
                    published: int, bag_start_ns: int = 0, rate: float = 1.0) -> object:
     """The std_msgs/String YAML status of protocol.BAG_PLAY_STATUS (with what maps a bag
-    stamp to its restamped one: suite.bag_play.played_stamp)."""
+    stamp to its restamped one: suite.bag_play_plan.played_stamp)."""
     return messages.string(yaml.safe_dump(
         dict(zip(STATUS_KEYS, (state, bag, index, count, offset_ns, published, bag_start_ns,
                                rate))),

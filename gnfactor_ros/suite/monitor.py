@@ -26,7 +26,7 @@ import yaml
 from gnfactor_ros.core.action_coding import ActionCoder
 from gnfactor_ros.core.rotation import quaternion_angular_distance
 from gnfactor_ros.data.demo_steps import DemoEpisode
-from gnfactor_ros.suite.bag_play import played_stamp
+from gnfactor_ros.suite.bag_play_plan import played_stamp
 from gnfactor_ros.suite.params import param
 from gnfactor_ros.suite.protocol import KeyframeCommand, StepRequest
 

@@ -22,7 +22,7 @@ NODE_CONFIGS = {
     'policy': ('gnfactor_ros.suite.policy_runner', 'PolicyConfig'),
     'linear_motion_executor': ('gnfactor_ros.suite.executor', 'ExecutorConfig'),
     'xarm7_sim': ('gnfactor_ros.sim.live', 'XArm7SimConfig'),
-    'bag_play': ('gnfactor_ros.suite.bag_play', 'BagPlayConfig'),
+    'bag_play': ('gnfactor_ros.suite.bag_play_plan', 'BagPlayConfig'),
     'bag_record': ('gnfactor_ros.suite.bag_record', 'BagRecordConfig'),
     'suite_monitor': ('gnfactor_ros.suite.monitor', 'SuiteMonitorConfig'),
 }
