@@ -105,6 +105,7 @@ def in_process(inputs: BagInputs, config: str, language_model: str) -> dict[str,
     runner = PolicyRunner(load_node_config(PolicyConfig, 'policy',
                                            _policy_params(config, language_model)))
     ingest.on_calibration(inputs.calibration)
+    runner.on_scene(voxelizer.scene_msg())                  # what the voxelizer node latches
     runner.on_instruction(inputs.instruction)
     runner.on_gripper(inputs.gripper)
     times: dict[str, list[float]] = {stage: [] for stage in STAGES}
