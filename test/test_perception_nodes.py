@@ -202,8 +202,21 @@ def test_the_policy_node_refuses_garbage_grids_and_keeps_working(tmp_path, dds_d
                 msg.data = np.frombuffer(records.tobytes(), dtype=np.uint8)
                 return msg
             return build
-        for field, value, cause in (('good', None, 'scene_mismatch'),
-                                    ('z', np.nan, 'grid_not_finite'),
+        # The paper voxelizer's latched scene is refused on arrival, and so is a grid then.
+        wait_for(lambda: _rejected(probe, 'policy', 'scene_mismatch'), 60,
+                 'policy to reject the paper scene on /diagnostics', (policy,))
+        gripper(messages.joint_state(topics.GRIPPER_JOINTS, np.array([0.0, 0.04, 0.04]), None,
+                                     probe.now_ns()))
+        time.sleep(0.5)                      # the gripper state first: the grid is then judged
+
+        def grid_refused():
+            if _rejected(probe, 'policy', 'scene_mismatch') >= 2:
+                return True
+            send(garbage('good', None))
+            return False
+        wait_for(grid_refused, 60, 'policy to refuse a grid under the paper scene', (policy,))
+        voxel_scene(messages.string(clouds.scene_text(scene)))   # the right voxelizer
+        for field, value, cause in (('z', np.nan, 'grid_not_finite'),
                                     ('r', 5.0, 'grid_out_of_range'),
                                     ('x', 1e6, 'grid_out_of_bounds'),
                                     ('empty', None, 'empty_grid')):
@@ -213,8 +226,6 @@ def test_the_policy_node_refuses_garbage_grids_and_keeps_working(tmp_path, dds_d
                 send(garbage(field, value))             # best effort: resend until counted
                 return False
             wait_for(counted, 60, f'policy to reject [{cause}] on /diagnostics', (policy,))
-            if cause == 'scene_mismatch':          # the right voxelizer: its grids are read
-                voxel_scene(messages.string(clouds.scene_text(scene)))
         assert keyframes == [], 'a garbage grid became a keyframe'
         assert policy.poll() is None
 

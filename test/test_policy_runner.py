@@ -158,8 +158,11 @@ def test_grids_are_used_only_while_the_voxelizers_scene_is_the_checkpoints(runne
     with pytest.raises(Rejected) as error:
         runner.step(30)
     assert error.value.cause == 'bad_scene'
+    runner.on_grid(_grid_msg(35))                         # held while the scene is bad ...
     runner.on_scene(_scene_msg())                         # the right voxelizer (re)starts
     assert runner.health.info['voxel_scene'] == 'matches the checkpoint'
+    assert runner.health.counts['grids_dropped_on_scene_change'] == 1   # ... is not used
+    assert runner.step(40) is None
     runner.on_grid(_grid_msg(40))
     assert runner.step(40).keyframe.source_stamp_ns == 40
 

@@ -214,6 +214,10 @@ class PolicyRunner:
 
     def on_scene(self, msg: object) -> None:
         """The voxelizer's grid contract (latched): grids are used only while it matches."""
+        if self._grid is not None:
+            # Held under the previous scene: which voxelizer made it is unknown now.
+            self._grid = None
+            self.health.count('grids_dropped_on_scene_change')
         try:
             different = scene_difference(msg.data, self.model.scene)
         except Rejected as error:
