@@ -51,7 +51,7 @@ def test_bench_quick_runs_every_group(tmp_path, capsys):
     assert 'plain reference' in table and 'einsum attention' in table
     assert 'autograd through 27 slices (previous)' in table          # the Q_trans head row
     assert 'max + spatial softmax + gather as autograd ops (previous)' in table  # read-out
-    assert 'cpu bf16 autocast (batch 1, no grad)' in table and 'of the bf16 matmul' in table
+    assert 'cpu bf16 (batch 1, no grad)' in table and 'of the bf16 matmul' in table
     assert re.search(r'\| [\d.]+x \|', table)
 
 

@@ -184,16 +184,21 @@ def test_scene_keyframe_box_is_validated():
         SceneConfig(keyframe_min=(0.0, 0.0, float('nan')), keyframe_max=(1.0, 1.0, 1.0))
 
 
-def test_bf16_select_action_runs_the_network_in_bf16_and_decodes_in_fp32(cpu_config):
+def test_bf16_runs_only_the_encoder_unet_in_bf16_and_the_rest_in_fp32(cpu_config):
     torch.manual_seed(0)
     policy = GNFactorPolicy(cpu_config).eval()
     obs = _observation(cpu_config, random_batch(cpu_config, 1, CPU))
     dtypes = []
-    policy.encoder.register_forward_hook(lambda module, args, out: dtypes.append(out.dtype))
+    for module in (policy.encoder.conv0, policy.encoder.conv11, policy.encoder.conv_out,
+                   policy.perceiver, policy.heads.translation, policy.heads.mlp):
+        module.register_forward_hook(lambda module, args, out: dtypes.append(out.dtype))
     fp32 = policy.select_action(obs)
+    assert dtypes == [torch.float32] * 6
+    dtypes.clear()
     policy.precision = 'bf16'
     bf16 = policy.select_action(obs)
-    assert dtypes == [torch.float32, torch.bfloat16]
+    # The UNet blocks in bf16; conv_out, Perceiver and heads in fp32 (bf16 logits tie).
+    assert dtypes == [torch.bfloat16] * 2 + [torch.float32] * 4
     assert bf16.top_voxel_scores.dtype == np.float32
     # bf16 rounding moves the logits a little: the bf16 choice is among fp32's best voxels.
     best = {tuple(np.round(c, 6)) for c in fp32.top_voxel_centres}
@@ -201,3 +206,31 @@ def test_bf16_select_action_runs_the_network_in_bf16_and_decodes_in_fp32(cpu_con
     with pytest.raises(ValueError, match=r"precision='fp16': expected one of \('fp32', 'bf16'\)"):
         policy.precision = 'fp16'
     assert policy.precision == 'bf16'
+
+
+def test_bf16_path_equals_its_reference_composition_and_stays_close_to_fp32(cpu_config):
+    """encode_and_act(precision='bf16') = the UNet blocks under autocast, then the fp32 modules
+    called one by one; fp32 stays the exact default (training and select_action alike)."""
+    from gnfactor_ros.model.policy import inference_autocast
+    torch.manual_seed(0)
+    policy = GNFactorPolicy(cpu_config).eval()
+    batch = random_batch(cpu_config, 1, CPU)
+    inputs = (batch[BatchKey.GRID], batch[BatchKey.PROPRIO], batch[BatchKey.LANG_TOKENS],
+              batch[BatchKey.LANG_MASK])
+    with torch.no_grad():
+        fast = policy.encode_and_act(*inputs, precision='bf16')
+        fp32 = policy.encode_and_act(*inputs)
+        with inference_autocast(CPU, 'bf16'):
+            features = policy.encoder.features(inputs[0])                  # (1, c0, N, N, N)
+        volume = policy.encoder.conv_out(features.float())                 # (1, C_v, N, N, N)
+        v_pt = policy.perceiver(volume, *inputs[1:])
+        reference = policy.heads(torch.cat([volume, v_pt], dim=1), inputs[1],
+                                 voxel_mask=policy.keyframe_mask)
+        assert torch.equal(fp32.volume, policy.encoder(inputs[0]))         # fp32 untouched
+    assert fast.volume.dtype == torch.float32 and torch.equal(fast.volume, volume)
+    for name in ('translation', 'rotation', 'gripper', 'collision'):
+        ours, ref, exact = (getattr(q, name) for q in (fast.q, reference, fp32.q))
+        assert ours.dtype == torch.float32 and torch.equal(ours, ref), name
+        # Only the UNet's rounding separates it from fp32: a few bf16 steps (2^-8) at most.
+        scale = exact.abs().max()
+        assert (ours - exact).abs().max() <= 0.02 * scale, name

@@ -4,7 +4,8 @@
   640x480 clouds of its frame -> cloud stage, per config; and the CPU's numpy path vs the torch
   path (the previous implementation) at 640x480, interleaved;
 - attention: fused scaled_dot_product_attention vs einsum attention of the Perceiver's shapes;
-- policy forward (select_action's network pass) at the paper and cpu configs;
+- policy forward (select_action's network pass) at the paper and cpu configs, fp32 and bf16
+  (`gnfactor bench precision`, bench/precision.py: bf16's agreement with fp32 on bags);
 - one training step (forward, backward, LAMB) at both configs;
 - achieved GFLOP/s of the policy forward vs a large matmul.
 """
@@ -29,7 +30,7 @@ from gnfactor_ros.model.attention import Attention
 from gnfactor_ros.model.batch import BatchKey, random_batch
 from gnfactor_ros.model.config import GNFactorConfig, load_config
 from gnfactor_ros.model.lamb import build_optimizer
-from gnfactor_ros.model.policy import GNFactorPolicy, inference_autocast
+from gnfactor_ros.model.policy import GNFactorPolicy
 from gnfactor_ros.suite.keyframe_pipeline import CloudToGrid, FrameToCloud
 
 LOG = logging.getLogger(__name__)
@@ -137,13 +138,16 @@ def bench_policy(settings: BenchSettings) -> list[Row]:
                         f'{flops / 1e9:.1f} GFLOP at {gflops:.1f} GFLOP/s; '
                         'ratio = achieved / matmul GFLOP/s',
                         ratio_override=gflops / matmul_gflops))
-        with torch.no_grad(), inference_autocast(torch.device(settings.device), 'bf16'):
-            bf16 = measure(lambda: policy.encode_and_act(*inputs), repeats=settings.repeats)
+        with torch.no_grad():
+            bf16 = measure(lambda: policy.encode_and_act(*inputs, precision='bf16'),
+                           repeats=settings.repeats)
         bf16_gflops = flops / bf16.median_s / 1e9
-        rows.append(Row('policy forward', f'{name} bf16 autocast (batch 1, no grad)', bf16,
+        rows.append(Row('policy forward', f'{name} bf16 (batch 1, no grad)', bf16,
                         'the fp32 forward above', forward,
+                        f"select_action's bf16 path (encoder UNet blocks in bf16): "
                         f'{bf16_gflops:.1f} GFLOP/s = {bf16_gflops / bf16_matmul_gflops:.0%} of '
-                        f'the bf16 matmul ({bf16_matmul_gflops:.0f} GFLOP/s); ratio = speed-up'))
+                        f'the bf16 matmul ({bf16_matmul_gflops:.0f} GFLOP/s); ratio = speed-up; '
+                        'agreement: bench precision'))
     return rows
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import statistics
 import time
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Sequence
 
 import torch
 
@@ -57,6 +57,26 @@ def measure(fn: Callable[[], object], *, repeats: int, warmup: int = 1) -> Timin
             torch.cuda.synchronize()
         samples.append(time.perf_counter() - start)
     return Timing(median_s=statistics.median(samples), min_s=min(samples), repeats=repeats)
+
+
+def measure_round_robin(fns: Sequence[Callable[[], object]], *, repeats: int,
+                        warmup: int = 1) -> list[Timing]:
+    """Medians of each fn() with all of them run in turn `repeats` times: on a loaded machine
+    they all see the same load (measure_interleaved for more than two)."""
+    for _ in range(warmup):
+        for fn in fns:
+            fn()
+    samples: list[list[float]] = [[] for _ in fns]
+    for _ in range(repeats):
+        for fn, times in zip(fns, samples):
+            if torch.cuda.is_available():
+                torch.cuda.synchronize()
+            start = time.perf_counter()
+            fn()
+            if torch.cuda.is_available():
+                torch.cuda.synchronize()
+            times.append(time.perf_counter() - start)
+    return [timing_of(times) for times in samples]
 
 
 def measure_interleaved(first: Callable[[], object], second: Callable[[], object], *,

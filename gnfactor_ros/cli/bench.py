@@ -18,16 +18,19 @@ from gnfactor_ros.bench.timing import markdown_table
 
 HELP = ('benchmark voxelizer, attention, policy forward, training step, the node suite '
         '(markdown table); `bench learning`: GNFactor vs PerAct trained and evaluated alike; '
-        '`bench faults`: the fault suite (each fault injected, expected vs observed)')
+        '`bench faults`: the fault suite (each fault injected, expected vs observed); '
+        '`bench precision`: bf16 vs fp32 keyframes on bags, and their speed')
 LEARNING = 'learning'
 FAULTS = 'faults'
+PRECISION = 'precision'
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('groups', nargs='*', metavar='GROUP',
                         help=f'run only these groups (default: all of {", ".join(CASES)}); '
                              f'or `{LEARNING}` alone: the learning comparison (flags below); '
-                             f'or `{FAULTS}` alone: the fault suite')
+                             f'or `{FAULTS}` alone: the fault suite; '
+                             f'or `{PRECISION}` alone: bf16 vs fp32 (flags below)')
     parser.add_argument('--configs', nargs='+', default=['paper', 'cpu'],
                         help='model configs for the policy and training rows')
     parser.add_argument('--repeats', type=int, default=5, help='timed repeats per case')
@@ -45,7 +48,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     defaults = LearningBenchConfig()
     learning.add_argument('--bags', type=Path, default=defaults.bags,
                           help='demo bags folder (default: record --demos-per-task demos of '
-                               'every task into OUT/demos, once)')
+                               'every task into OUT/demos, once); precision: the bags to '
+                               'compare on (default: the shipped bags/)')
     learning.add_argument('--demos-per-task', type=int, default=defaults.demos_per_task,
                           help='expert demos recorded per task when --bags is not given')
     learning.add_argument('--orbit-demos-per-task', type=int,
@@ -85,6 +89,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                           help='also write deployment checkpoints (no optimizer) of both, their '
                                'logs and the table to DIR (the repository\'s models/cpu/)')
     learning.add_argument('--no-progress', action='store_true', help='no progress bars')
+    from gnfactor_ros.bench.precision import DEFAULT_CHECKPOINTS
+    precision = parser.add_argument_group(
+        f'{PRECISION}', 'every keyframe step of the bags (--bags) predicted by each checkpoint '
+        'with fp32 and the bf16 variants: agreement per field, every disagreement with the fp32 '
+        'top-2 margin, and the forwards timed interleaved per --configs and --threads')
+    precision.add_argument('--checkpoints', nargs='+', default=list(DEFAULT_CHECKPOINTS),
+                           help='checkpoints to compare (default: the shipped cpu models)')
+    precision.add_argument('--threads', type=int, nargs='+', default=[1, 2],
+                           help='torch thread counts the forwards are timed at')
     fault_group = parser.add_argument_group(
         f'{FAULTS}', 'inject each fault of issue 13 (real node processes over DDS on private '
         'ROS domains, or the validator itself), print case | expected | observed | pass and '
@@ -92,6 +105,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     fault_group.add_argument('--cases', nargs='+', default=[], metavar='WORD',
                              help='run only the cases whose name contains one of these words '
                                   '(e.g. e-stop, bag, 7:)')
+
+
+def run_precision(args: argparse.Namespace) -> int:
+    from gnfactor_ros.bench.precision import run_precision as precision_tables
+    from gnfactor_ros.paths import share_dir
+    from gnfactor_ros.training.cache import list_bags
+    bags = list_bags(args.bags or share_dir('bags'))
+    text = precision_tables(args.checkpoints, bags, configs=tuple(args.configs),
+                            threads=tuple(args.threads), repeats=args.repeats,
+                            slow_repeats=min(3, args.repeats), device=args.device,
+                            progress=not args.no_progress)
+    header = (f'gnfactor bench precision on {platform.machine()}, {os.cpu_count()} cores, '
+              f'torch {torch.__version__}, device {args.device}')
+    print(f'{header}\n\n{text}')
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(f'{header}\n\n{text}\n')
+        print(f'wrote {args.out}')
+    return 0
 
 
 def run_learning(args: argparse.Namespace) -> int:
@@ -138,6 +170,10 @@ def run_faults(args: argparse.Namespace) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    if PRECISION in args.groups:
+        if args.groups != [PRECISION]:
+            raise ValueError(f'groups {args.groups}: `{PRECISION}` runs alone')
+        return run_precision(args)
     if FAULTS in args.groups:
         if args.groups != [FAULTS]:
             raise ValueError(f'groups {args.groups}: `{FAULTS}` runs alone')

@@ -3,6 +3,16 @@
 This file only wires the modules (nerfstudio style). `select_action` runs encoder -> Perceiver ->
 Q heads and never touches the renderer; `forward` adds the field's reconstruction loss when the
 config has `use_neural_field` (False gives the PerAct baseline from the same code).
+
+Precision (select_action only; training is fp32): 'bf16' runs the voxel encoder's UNet blocks
+under bf16 autocast (AMX on CPUs that have it) and everything after them in fp32: the encoder's
+conv_out, the Perceiver, the Q heads and the decoding. Measured on the shipped checkpoints (cpu
+config, `gnfactor bench precision`, bench/RESULTS.md): whole-network autocast changed 21% of
+the shipped bags' keyframes, nearly all near-ties of bf16-rounded logits (Q_trans rounded to
+bf16 has 2^-8 relative steps, the top-2 margins of the flipped voxels were 0.06-0.9%), while
+the UNet blocks alone are where bf16 pays: the 10 -> 8 channel conv0 is 18x faster, the rest of
+the UNet 2-5x, whereas the Perceiver's small matmuls, the 1x1 conv_out and the MLP gain nothing
+or lose (the casts cost more than AMX saves).
 """
 
 from __future__ import annotations
@@ -25,12 +35,12 @@ from gnfactor_ros.model.rays import Rays
 from gnfactor_ros.model.renderer import NeuralRenderer, RenderPasses
 from gnfactor_ros.model.unet3d import VoxelEncoder
 
-# Inference precisions: fp32, or bf16 autocast (AMX on CPUs that have it, tensor cores on CUDA).
+# Inference precisions: fp32, or the encoder's UNet blocks in bf16 (module docstring).
 PRECISIONS = ('fp32', 'bf16')
 
 
 def inference_autocast(device: torch.device, precision: str) -> contextlib.AbstractContextManager:
-    """The context select_action runs the network in: none for fp32, torch.autocast for bf16."""
+    """The context the bf16 stages run in: none for fp32, torch.autocast(bfloat16) for bf16."""
     if precision not in PRECISIONS:
         raise ValueError(f'precision={precision!r}: expected one of {PRECISIONS}')
     if precision == 'fp32':
@@ -118,13 +128,18 @@ class GNFactorPolicy(nn.Module):
 
     def encode_and_act(self, grid: torch.Tensor, proprio: torch.Tensor,
                        lang_tokens: torch.Tensor, lang_mask: torch.Tensor | None,
-                       target_index: torch.Tensor | None = None) -> PolicyOutput:
+                       target_index: torch.Tensor | None = None, *,
+                       precision: str = 'fp32') -> PolicyOutput:
         """grid (B, 10, N, N, N), proprio (B, 4), lang (B, L, D) -> Q values and the volume v.
 
         target_index (B, 3): the voxel 'local' heads read (training: the label's); None: the
-        argmax of Q_trans among the voxels a keyframe may be sent to.
+        argmax of Q_trans among the voxels a keyframe may be sent to. precision: one of
+        PRECISIONS; 'bf16' runs only the encoder's UNet blocks in bf16, the outputs are fp32.
         """
-        volume = self.encoder(grid)                                        # (B, C_v, N, N, N)
+        with inference_autocast(grid.device, precision):
+            features = self.encoder.features(grid)                         # (B, c0, N, N, N)
+        # fp32 from here: bf16 logits tie near the top (module docstring). No-op for fp32.
+        volume = self.encoder.conv_out(features.float())                   # (B, C_v, N, N, N)
         v_pt = self.perceiver(volume, proprio, lang_tokens, lang_mask)     # (B, C_pt, N, N, N)
         q = self.heads(torch.cat([volume, v_pt], dim=1), proprio,          # skip connection
                        target_index=target_index, voxel_mask=self.keyframe_mask)
@@ -225,12 +240,10 @@ class GNFactorPolicy(nn.Module):
         step = obs.step if obs.step is not None else self._step
         proprio = make_proprio(obs.gripper_open, obs.finger_positions, step,
                                self.config.episode_keyframes)
-        with inference_autocast(self.device, self.precision):
-            out = self.encode_and_act(obs.grid[None].to(self.device),
-                                      proprio[None].to(self.device),
-                                      obs.lang_tokens[None].to(self.device),
-                                      obs.lang_mask[None].to(self.device))
-        # Decoding (argmax, softmax, masking) in fp32 whatever the network ran in.
+        out = self.encode_and_act(obs.grid[None].to(self.device), proprio[None].to(self.device),
+                                  obs.lang_tokens[None].to(self.device),
+                                  obs.lang_mask[None].to(self.device), precision=self.precision)
+        # Decoding (argmax, softmax, masking) in fp32, also under a caller's own autocast.
         q = QOutput(*(logits.float() for logits in (out.q.translation, out.q.rotation,
                                                     out.q.gripper, out.q.collision)))
         # Only voxels a keyframe may be sent to compete (the heads read the same argmax).

@@ -101,6 +101,14 @@ class VoxelEncoder(nn.Module):
         Works with contiguous and channels_last_3d inputs and weights alike (convert the module
         with `.to(memory_format=torch.channels_last_3d)` for the faster CPU path).
         """
+        return self.conv_out(self.features(grid))              # (B, out, X, Y, Z)
+
+    def features(self, grid: torch.Tensor) -> torch.Tensor:
+        """The UNet before conv_out: (B, C_in, X, Y, Z) -> (B, c0, X, Y, Z).
+
+        Separate so that the policy's bf16 path can run these blocks under autocast and conv_out
+        in fp32 (model/policy.py, encode_and_act).
+        """
         if grid.dim() != 5:
             raise ValueError(f'VoxelEncoder input shape {tuple(grid.shape)}: expected 5-D '
                              '(B, C, X, Y, Z)')
@@ -113,8 +121,7 @@ class VoxelEncoder(nn.Module):
         x = self.conv6(self.conv5(conv4))                      # (B, c3, X/8, Y/8, Z/8)
         x = conv4 + self.conv7(x, conv4.shape[2:])             # (B, c2, X/4, Y/4, Z/4)
         x = conv2 + self.conv9(x, conv2.shape[2:])             # (B, c1, X/2, Y/2, Z/2)
-        x = conv0 + self.conv11(x, conv0.shape[2:])            # (B, c0, X, Y, Z)
-        return self.conv_out(x)                                # (B, out, X, Y, Z)
+        return conv0 + self.conv11(x, conv0.shape[2:])         # (B, c0, X, Y, Z)
 
 
 def count_parameters(module: nn.Module) -> int:

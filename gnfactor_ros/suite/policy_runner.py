@@ -60,8 +60,9 @@ class PolicyConfig:
                             "shipped models/cpu/gnfactor.pt; '' = UNTRAINED random weights)")
     model_config: str = param("model config ('cpu', 'paper' or a path): scene of the grids")
     device: str = param("torch device: 'cpu' or 'cuda' (when available)")
-    precision: str = param("network precision: 'fp32' or 'bf16' (autocast: AMX on CPUs that "
-                           "have it, tensor cores on CUDA)")
+    precision: str = param("network precision: 'fp32' or 'bf16' (the voxel encoder's UNet "
+                           "blocks under bf16 autocast, AMX on CPUs that have it, the rest "
+                           "fp32; `gnfactor bench precision`: agreement and speed)")
     trigger: str = param("'step_request' (answer StepRequests) or 'every_frame'")
     top_k: int = param('translation voxels shown as Q-map markers')
     torch_threads: int = param('torch intra-op threads (0 = torch default)')
