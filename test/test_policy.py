@@ -184,21 +184,23 @@ def test_scene_keyframe_box_is_validated():
         SceneConfig(keyframe_min=(0.0, 0.0, float('nan')), keyframe_max=(1.0, 1.0, 1.0))
 
 
-def test_bf16_runs_only_the_encoder_unet_in_bf16_and_the_rest_in_fp32(cpu_config):
+def test_bf16_runs_only_the_encoder_first_block_in_bf16_and_the_rest_in_fp32(cpu_config):
     torch.manual_seed(0)
     policy = GNFactorPolicy(cpu_config).eval()
     obs = _observation(cpu_config, random_batch(cpu_config, 1, CPU))
     dtypes = []
-    for module in (policy.encoder.conv0, policy.encoder.conv11, policy.encoder.conv_out,
-                   policy.perceiver, policy.heads.translation, policy.heads.mlp):
+    for module in (policy.encoder.conv0, policy.encoder.conv1, policy.encoder.conv11,
+                   policy.encoder.conv_out, policy.perceiver, policy.heads.translation,
+                   policy.heads.mlp):
         module.register_forward_hook(lambda module, args, out: dtypes.append(out.dtype))
     fp32 = policy.select_action(obs)
-    assert dtypes == [torch.float32] * 6
+    assert dtypes == [torch.float32] * 7
     dtypes.clear()
     policy.precision = 'bf16'
     bf16 = policy.select_action(obs)
-    # The UNet blocks in bf16; conv_out, Perceiver and heads in fp32 (bf16 logits tie).
-    assert dtypes == [torch.bfloat16] * 2 + [torch.float32] * 4
+    # conv0 in bf16 (where AMX pays most); the rest of the UNet, the Perceiver and the heads
+    # in fp32 (each more bf16 stage flipped more near-ties).
+    assert dtypes == [torch.bfloat16] + [torch.float32] * 6
     assert bf16.top_voxel_scores.dtype == np.float32
     # bf16 rounding moves the logits a little: the bf16 choice is among fp32's best voxels.
     best = {tuple(np.round(c, 6)) for c in fp32.top_voxel_centres}
@@ -209,8 +211,8 @@ def test_bf16_runs_only_the_encoder_unet_in_bf16_and_the_rest_in_fp32(cpu_config
 
 
 def test_bf16_path_equals_its_reference_composition_and_stays_close_to_fp32(cpu_config):
-    """encode_and_act(precision='bf16') = the UNet blocks under autocast, then the fp32 modules
-    called one by one; fp32 stays the exact default (training and select_action alike)."""
+    """encode_and_act(precision='bf16') = conv0 under autocast, then the fp32 modules called
+    one by one; fp32 stays the exact default (training and select_action alike)."""
     from gnfactor_ros.model.policy import inference_autocast
     torch.manual_seed(0)
     policy = GNFactorPolicy(cpu_config).eval()
@@ -221,8 +223,8 @@ def test_bf16_path_equals_its_reference_composition_and_stays_close_to_fp32(cpu_
         fast = policy.encode_and_act(*inputs, precision='bf16')
         fp32 = policy.encode_and_act(*inputs)
         with inference_autocast(CPU, 'bf16'):
-            features = policy.encoder.features(inputs[0])                  # (1, c0, N, N, N)
-        volume = policy.encoder.conv_out(features.float())                 # (1, C_v, N, N, N)
+            conv0 = policy.encoder.conv0(inputs[0])                        # (1, c0, N, N, N)
+        volume = policy.encoder.from_conv0(conv0.float())                  # (1, C_v, N, N, N)
         v_pt = policy.perceiver(volume, *inputs[1:])
         reference = policy.heads(torch.cat([volume, v_pt], dim=1), inputs[1],
                                  voxel_mask=policy.keyframe_mask)
@@ -231,6 +233,6 @@ def test_bf16_path_equals_its_reference_composition_and_stays_close_to_fp32(cpu_
     for name in ('translation', 'rotation', 'gripper', 'collision'):
         ours, ref, exact = (getattr(q, name) for q in (fast.q, reference, fp32.q))
         assert ours.dtype == torch.float32 and torch.equal(ours, ref), name
-        # Only the UNet's rounding separates it from fp32: a few bf16 steps (2^-8) at most.
+        # Only conv0's rounding separates it from fp32: a few bf16 steps (2^-8) at most.
         scale = exact.abs().max()
         assert (ours - exact).abs().max() <= 0.02 * scale, name

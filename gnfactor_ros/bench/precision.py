@@ -14,8 +14,8 @@ fp32's voxel forced, and `own` says whether the flip survives.
 Speed: the same forwards (batch 1, no grad) interleaved in one loop per thread count, medians.
 
 Variants: 'bf16' is select_action's path (GNFactorPolicy.encode_and_act precision='bf16': the
-encoder's UNet blocks in bf16); 'bf16 whole network' is autocast around the whole forward, the
-previous bf16 path, kept here as the reference.
+encoder's first block in bf16); 'bf16 encoder' runs the whole voxel encoder in bf16 (faster,
+more flips); 'bf16 whole network' is autocast around the whole forward, the previous bf16 path.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ from gnfactor_ros.model.policy import GNFactorPolicy, inference_autocast
 LOG = logging.getLogger(__name__)
 NEAR_TIE = 1e-2                  # relative top-2 margin below which bf16 rounding may flip a Q
 FIELDS = ('translation', 'rotation', 'gripper', 'collision')
-VARIANTS = ('bf16', 'bf16 whole network')
+VARIANTS = ('bf16', 'bf16 encoder', 'bf16 whole network')
 DEFAULT_CHECKPOINTS = ('package://gnfactor_ros/models/cpu/gnfactor.pt',
                        'package://gnfactor_ros/models/cpu/peract.pt')
 
@@ -110,13 +110,25 @@ def step_inputs(bags: Sequence[Path], *, config_name: str = 'cpu',
 
 def forward(policy: GNFactorPolicy, batch: tuple[torch.Tensor, ...], variant: str,
             target_index: torch.Tensor | None = None) -> QOutput:
-    """One no-grad forward of `variant` ('fp32' or one of VARIANTS): fp32 Q values."""
+    """One no-grad forward of `variant` ('fp32' or one of VARIANTS): fp32 Q values.
+
+    batch: grid (1, 10, N, N, N), proprio (1, 4), tokens (1, L, D), mask (1, L).
+    """
     if variant not in ('fp32', *VARIANTS):
         raise ValueError(f'variant {variant!r}: expected fp32 or one of {VARIANTS}')
-    whole = variant == 'bf16 whole network'
-    with torch.no_grad(), inference_autocast(policy.device, 'bf16' if whole else 'fp32'):
-        q = policy.encode_and_act(*batch, target_index=target_index,
-                                  precision='bf16' if variant == 'bf16' else 'fp32').q
+    with torch.no_grad():
+        if variant == 'bf16 encoder':
+            grid, proprio, tokens, mask = batch
+            with inference_autocast(policy.device, 'bf16'):
+                volume = policy.encoder(grid).float()                      # (1, C_v, N, N, N)
+            v_pt = policy.perceiver(volume, proprio, tokens, mask)         # (1, C_pt, N, N, N)
+            q = policy.heads(torch.cat([volume, v_pt], dim=1), proprio,
+                             target_index=target_index, voxel_mask=policy.keyframe_mask)
+        else:
+            whole = variant == 'bf16 whole network'
+            with inference_autocast(policy.device, 'bf16' if whole else 'fp32'):
+                q = policy.encode_and_act(*batch, target_index=target_index,
+                                          precision='bf16' if variant == 'bf16' else 'fp32').q
     return QOutput(*(logits.float() for logits in (q.translation, q.rotation, q.gripper,
                                                    q.collision)))
 

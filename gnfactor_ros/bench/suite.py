@@ -144,7 +144,7 @@ def bench_policy(settings: BenchSettings) -> list[Row]:
         bf16_gflops = flops / bf16.median_s / 1e9
         rows.append(Row('policy forward', f'{name} bf16 (batch 1, no grad)', bf16,
                         'the fp32 forward above', forward,
-                        f"select_action's bf16 path (encoder UNet blocks in bf16): "
+                        f"select_action's bf16 path (the encoder's conv0 in bf16): "
                         f'{bf16_gflops:.1f} GFLOP/s = {bf16_gflops / bf16_matmul_gflops:.0%} of '
                         f'the bf16 matmul ({bf16_matmul_gflops:.0f} GFLOP/s); ratio = speed-up; '
                         'agreement: bench precision'))

@@ -46,7 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         'resumes. Defaults fit a 2-core CPU in about 2 hours; scale by flag on a GPU (e.g. '
         '--config paper --steps 100000 --episodes 25)')
     defaults = LearningBenchConfig()
-    learning.add_argument('--bags', type=Path, default=defaults.bags,
+    learning.add_argument('--bags', type=Path, default=None,
                           help='demo bags folder (default: record --demos-per-task demos of '
                                'every task into OUT/demos, once); precision: the bags to '
                                'compare on (default: the shipped bags/)')

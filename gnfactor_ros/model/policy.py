@@ -4,15 +4,18 @@ This file only wires the modules (nerfstudio style). `select_action` runs encode
 Q heads and never touches the renderer; `forward` adds the field's reconstruction loss when the
 config has `use_neural_field` (False gives the PerAct baseline from the same code).
 
-Precision (select_action only; training is fp32): 'bf16' runs the voxel encoder's UNet blocks
-under bf16 autocast (AMX on CPUs that have it) and everything after them in fp32: the encoder's
-conv_out, the Perceiver, the Q heads and the decoding. Measured on the shipped checkpoints (cpu
-config, `gnfactor bench precision`, bench/RESULTS.md): whole-network autocast changed 21% of
-the shipped bags' keyframes, nearly all near-ties of bf16-rounded logits (Q_trans rounded to
-bf16 has 2^-8 relative steps, the top-2 margins of the flipped voxels were 0.06-0.9%), while
-the UNet blocks alone are where bf16 pays: the 10 -> 8 channel conv0 is 18x faster, the rest of
-the UNet 2-5x, whereas the Perceiver's small matmuls, the 1x1 conv_out and the MLP gain nothing
-or lose (the casts cost more than AMX saves).
+Precision (select_action only; training is fp32): 'bf16' runs the voxel encoder's first block
+(conv0: Conv3d 10 -> c0, BatchNorm, LeakyReLU) under bf16 autocast (AMX on CPUs that have it)
+and everything after it in fp32. Why only that block (`gnfactor bench precision`,
+bench/RESULTS.md; shipped cpu checkpoints, 744 keyframe steps of 120 demo bags):
+- whole-network autocast kept all four fields of only 82-83% of the keyframes: Q_trans and the
+  MLP's logits rounded to bf16 (relative steps of 2^-8) tie near the top;
+- the whole encoder in bf16, the rest fp32: 97.4-97.7%;
+- conv0 alone: 99.1-99.3%; each flip left is a near-tie (fp32 top-2 margin below 0.4% of
+  |Q|) or follows one (the 'local' heads read the flipped voxel).
+conv0 is also where bf16 pays most: fp32 oneDNN runs this 10-input-channel conv far off its fast
+path (about 18x slower than bf16 at 40^3, most of the fp32 forward), while the other blocks gain
+2-5x, and the Perceiver, conv_out and the MLP gain nothing or lose to the casts.
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ from gnfactor_ros.model.rays import Rays
 from gnfactor_ros.model.renderer import NeuralRenderer, RenderPasses
 from gnfactor_ros.model.unet3d import VoxelEncoder
 
-# Inference precisions: fp32, or the encoder's UNet blocks in bf16 (module docstring).
+# Inference precisions: fp32, or the encoder's first block in bf16 (module docstring).
 PRECISIONS = ('fp32', 'bf16')
 
 
@@ -134,12 +137,12 @@ class GNFactorPolicy(nn.Module):
 
         target_index (B, 3): the voxel 'local' heads read (training: the label's); None: the
         argmax of Q_trans among the voxels a keyframe may be sent to. precision: one of
-        PRECISIONS; 'bf16' runs only the encoder's UNet blocks in bf16, the outputs are fp32.
+        PRECISIONS; 'bf16' runs only the encoder's first block in bf16, the outputs are fp32.
         """
         with inference_autocast(grid.device, precision):
-            features = self.encoder.features(grid)                         # (B, c0, N, N, N)
-        # fp32 from here: bf16 logits tie near the top (module docstring). No-op for fp32.
-        volume = self.encoder.conv_out(features.float())                   # (B, C_v, N, N, N)
+            conv0 = self.encoder.conv0_features(grid)                      # (B, c0, N, N, N)
+        # fp32 from here: more bf16 flips near-ties (module docstring). No-op for fp32.
+        volume = self.encoder.from_conv0(conv0.float())                    # (B, C_v, N, N, N)
         v_pt = self.perceiver(volume, proprio, lang_tokens, lang_mask)     # (B, C_pt, N, N, N)
         q = self.heads(torch.cat([volume, v_pt], dim=1), proprio,          # skip connection
                        target_index=target_index, voxel_mask=self.keyframe_mask)

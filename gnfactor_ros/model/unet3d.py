@@ -101,13 +101,13 @@ class VoxelEncoder(nn.Module):
         Works with contiguous and channels_last_3d inputs and weights alike (convert the module
         with `.to(memory_format=torch.channels_last_3d)` for the faster CPU path).
         """
-        return self.conv_out(self.features(grid))              # (B, out, X, Y, Z)
+        return self.from_conv0(self.conv0_features(grid))     # (B, out, X, Y, Z)
 
-    def features(self, grid: torch.Tensor) -> torch.Tensor:
-        """The UNet before conv_out: (B, C_in, X, Y, Z) -> (B, c0, X, Y, Z).
+    def conv0_features(self, grid: torch.Tensor) -> torch.Tensor:
+        """The first block alone: (B, C_in, X, Y, Z) -> conv0 (B, c0, X, Y, Z).
 
-        Separate so that the policy's bf16 path can run these blocks under autocast and conv_out
-        in fp32 (model/policy.py, encode_and_act).
+        Separate so that the policy's bf16 path can run it under autocast and the rest in
+        fp32 (model/policy.py, encode_and_act).
         """
         if grid.dim() != 5:
             raise ValueError(f'VoxelEncoder input shape {tuple(grid.shape)}: expected 5-D '
@@ -115,13 +115,17 @@ class VoxelEncoder(nn.Module):
         if grid.shape[1] != self.in_channels:
             raise ValueError(f'VoxelEncoder input has {grid.shape[1]} channels '
                              f'(shape {tuple(grid.shape)}); expected {self.in_channels}')
-        conv0 = self.conv0(grid)                               # (B, c0, X, Y, Z)
+        return self.conv0(grid)                                # (B, c0, X, Y, Z)
+
+    def from_conv0(self, conv0: torch.Tensor) -> torch.Tensor:
+        """The rest of the UNet from conv0 (B, c0, X, Y, Z) -> (B, out_channels, X, Y, Z)."""
         conv2 = self.conv2(self.conv1(conv0))                  # (B, c1, X/2, Y/2, Z/2)
         conv4 = self.conv4(self.conv3(conv2))                  # (B, c2, X/4, Y/4, Z/4)
         x = self.conv6(self.conv5(conv4))                      # (B, c3, X/8, Y/8, Z/8)
         x = conv4 + self.conv7(x, conv4.shape[2:])             # (B, c2, X/4, Y/4, Z/4)
         x = conv2 + self.conv9(x, conv2.shape[2:])             # (B, c1, X/2, Y/2, Z/2)
-        return conv0 + self.conv11(x, conv0.shape[2:])         # (B, c0, X, Y, Z)
+        x = conv0 + self.conv11(x, conv0.shape[2:])            # (B, c0, X, Y, Z)
+        return self.conv_out(x)                                # (B, out, X, Y, Z)
 
 
 def count_parameters(module: nn.Module) -> int:
