@@ -15,7 +15,8 @@ bench/RESULTS.md; shipped cpu checkpoints, 744 keyframe steps of 120 demo bags):
   |Q|) or follows one (the 'local' heads read the flipped voxel).
 conv0 is also where bf16 pays most: fp32 oneDNN runs this 10-input-channel conv far off its fast
 path (about 18x slower than bf16 at 40^3, most of the fp32 forward), while the other blocks gain
-2-5x, and the Perceiver, conv_out and the MLP gain nothing or lose to the casts.
+2-5x, and the Perceiver, conv_out and the MLP gain nothing or lose to the casts. At the
+paper config (100^3) conv0 is a small share of the forward and bf16 is about fp32's speed.
 """
 
 from __future__ import annotations
