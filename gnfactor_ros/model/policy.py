@@ -140,10 +140,13 @@ class GNFactorPolicy(nn.Module):
         argmax of Q_trans among the voxels a keyframe may be sent to. precision: one of
         PRECISIONS; 'bf16' runs only the encoder's first block in bf16, the outputs are fp32.
         """
-        with inference_autocast(grid.device, precision):
-            conv0 = self.encoder.conv0_features(grid)                      # (B, c0, N, N, N)
-        # fp32 from here: more bf16 flips near-ties (module docstring). No-op for fp32.
-        volume = self.encoder.from_conv0(conv0.float())                    # (B, C_v, N, N, N)
+        if precision == 'fp32':
+            volume = self.encoder(grid)                                    # (B, C_v, N, N, N)
+        else:
+            with inference_autocast(grid.device, precision):
+                conv0 = self.encoder.conv0_features(grid)                  # (B, c0, N, N, N)
+            # fp32 from here: more bf16 flips near-ties (module docstring).
+            volume = self.encoder.from_conv0(conv0.float())                # (B, C_v, N, N, N)
         v_pt = self.perceiver(volume, proprio, lang_tokens, lang_mask)     # (B, C_pt, N, N, N)
         q = self.heads(torch.cat([volume, v_pt], dim=1), proprio,          # skip connection
                        target_index=target_index, voxel_mask=self.keyframe_mask)
