@@ -3,8 +3,7 @@ bag_play -> camera_ingest -> voxelizer -> policy -> linear_motion_executor -> xa
 
 The executor runs the steps as on a real cell (`request_steps`); the shipped bag plays the
 camera, instruction and calibration topics while the stand-in publishes the arm's state. The
-policy is untrained: seed 2 is a seed whose predictions on this bag are reachable, so the chain
-executes real motions (seed 0 points at a corner of the box the planner refuses).
+policy runs the shipped checkpoint (the node's default), so the chain executes real motions.
 """
 
 import os
@@ -57,7 +56,7 @@ def test_bag_drives_the_suite_to_arm_motions_and_survives_a_policy_restart(tmp_p
                                        request_steps=True, max_steps=4)
         nodes['camera_ingest'] = start_node('camera_ingest', domain, tmp_path)
         nodes['voxelizer'] = start_node('voxelizer', domain, tmp_path)
-        nodes['policy'] = start_node('policy', domain, tmp_path, seed=2)
+        nodes['policy'] = start_node('policy', domain, tmp_path)
         nodes['bag_play'] = start_node('bag_play', domain, tmp_path, bag='push_button_v00_s0000',
                                        restamp=True, loop=True, topics=CAMERA_TOPICS,
                                        start_delay_s=1.0)
@@ -71,7 +70,7 @@ def test_bag_drives_the_suite_to_arm_motions_and_survives_a_policy_restart(tmp_p
         # Kill the policy mid-episode, start a new one: it answers the latched request.
         os.kill(nodes['policy'].pid, signal.SIGKILL)
         nodes['policy'].process.wait(10)
-        nodes['policy'] = start_node('policy', domain, tmp_path, seed=2)
+        nodes['policy'] = start_node('policy', domain, tmp_path)
         running = tuple(nodes.values())
         wait_for(lambda: {1, 2} <= set(_finished(probe)), 120, 'steps 1 and 2 finished',
                  running)
