@@ -244,9 +244,16 @@ def run_node(factory: Callable[[], SuiteNode], args: list[str] | None = None) ->
     finally:
         # A Ctrl-C can reach both rclpy (which shuts the context down, ending the loop) and
         # Python (a KeyboardInterrupt still pending): ignored from here, it cannot escape the
-        # clean-up below and kill the process by the signal (exit -2).
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        # clean-up below and kill the process by the signal (exit -2). The pending one can
+        # still surface at the first call of this block, after the loop ended on rclpy's
+        # side (seen once in 5 runs under load): caught, then the signals are ignored.
+        while True:
+            try:
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
+                signal.signal(signal.SIGTERM, signal.SIG_IGN)
+                break
+            except KeyboardInterrupt:
+                continue
         executor.shutdown()
         if node is not None:
             node.destroy_node()
