@@ -397,9 +397,13 @@ def test_a_scene_episode_is_run_and_scored(tmp_path, dds_domain):
     cell.close()
     domain = dds_domain
     results = tmp_path / 'results.yaml'
+    # The episode starts once the executor listens to the joint states and the probe (the
+    # policy here) to the step requests: without that, a loaded machine let the probe's first
+    # keyframe reach an executor that had no joint state yet (rejected:no_joint_states).
     sim = start_node('xarm7_sim', domain, tmp_path, scene='cell', tasks=[task],
                      variations=[variation], seed=seed, max_steps=len(expert),
-                     results_path=str(results), step_timeout_s=20.0)
+                     results_path=str(results), step_timeout_s=20.0,
+                     wait_for_subscribers=[topics.JOINT_STATES, protocol.STEP_REQUEST])
     executor = start_node('linear_motion_executor', domain, tmp_path)
     probe = Probe('policy_probe')
     nodes = (sim, executor)
