@@ -48,10 +48,6 @@ def _run_until(command, cwd, env, text, timeout_s=120.0):
                 break                                   # exited (e.g. the bogus import)
             lines.append(line)
             if text in line:
-                # Not at once: a Ctrl-C within ~0.3 s of a node's start-up line can end it by
-                # the signal (exit -2; 4 of 10 at once, 0 of 10 after 0.3 s, measured under
-                # load). That race is its own open problem, not this test's point.
-                time.sleep(1.0)
                 os.killpg(process.pid, signal.SIGINT)
                 break
         lines.append(process.communicate(timeout=60)[0])

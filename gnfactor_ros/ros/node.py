@@ -15,21 +15,21 @@
 from __future__ import annotations
 
 import importlib
-import signal
 import time
 import traceback
 from typing import Any, Callable, TypeVar
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+from rclpy.signals import SignalHandlerOptions
 
 from gnfactor_ros.data import messages
 from gnfactor_ros.data.trajectory_messages import BOOL
 from gnfactor_ros.ros import qos as qos_profiles
+from gnfactor_ros.ros.stop_signals import StopSignals
 from gnfactor_ros.runtime import keep_freed_memory
 from gnfactor_ros.suite.estop import APPLY, COPY, EstopFilter, EstopSample
 from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, Health
@@ -40,6 +40,7 @@ from gnfactor_ros.suite.waiting import InputWatch
 
 C = TypeVar('C')
 LOG_EVERY_S = 2.0
+SPIN_TIMEOUT_S = 0.1        # how long a stop request can wait for the loop to see it
 
 
 def message_class(msgtype: str) -> type:
@@ -217,43 +218,34 @@ class SuiteNode(Node):
 
 def run_node(factory: Callable[[], SuiteNode], args: list[str] | None = None) -> int:
     """main() of every node: init, spin until Ctrl-C / SIGTERM / request_exit, shut down in
-    the order rclpy needs (executor, node, context), return the exit code."""
+    the order rclpy needs (executor, node, context), return the exit code.
+
+    rclpy starts without its signal handlers: StopSignals turns the first Ctrl-C or SIGTERM
+    into a flag this loop reads (at most one spin timeout later), so a stop never raises in
+    the middle of a callback or of the clean-up (see ros/stop_signals.py for the measured race).
+    """
     keep_freed_memory()          # runtime.py: freed tensors stay in the process (hot paths)
-    rclpy.init(args=args)
-    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+    stop = StopSignals()
+    stop.install()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     executor = SingleThreadedExecutor()
     code = 0
     try:
         node = factory()
         executor.add_node(node)
-        while rclpy.ok() and node.exit_code is None:
-            try:
-                executor.spin_once(timeout_sec=0.1)
-            except RCLError:
-                # Ctrl-C's handler can shut the context down while spin_once builds its wait
-                # set ("the given context is not valid"): that is the shutdown, not a fault.
-                if rclpy.ok():
-                    raise
+        while not stop.requested and rclpy.ok() and node.exit_code is None:
+            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
         code = node.exit_code or 0
+        if stop.requested:
+            node.get_logger().info(f'stopping on {stop.received[0]}')
     except StartupError as error:
         rclpy.logging.get_logger('gnfactor_ros').fatal(f'cannot start: {error}')
         code = 1
     except (KeyboardInterrupt, ExternalShutdownException):
-        code = 0
+        code = 0                 # a second Ctrl-C, or a context shut down from outside
     finally:
-        # A Ctrl-C can reach both rclpy (which shuts the context down, ending the loop) and
-        # Python (a KeyboardInterrupt still pending): ignored from here, it cannot escape the
-        # clean-up below and kill the process by the signal (exit -2). The pending one can
-        # still surface at the first call of this block, after the loop ended on rclpy's
-        # side (seen once in 5 runs under load): caught, then the signals are ignored.
-        while True:
-            try:
-                signal.signal(signal.SIGINT, signal.SIG_IGN)
-                signal.signal(signal.SIGTERM, signal.SIG_IGN)
-                break
-            except KeyboardInterrupt:
-                continue
+        stop.ignore()
         executor.shutdown()
         if node is not None:
             node.destroy_node()
