@@ -25,7 +25,7 @@ def planner():
 @pytest.fixture(scope='session')
 def language():
     """The MiniLM instruction encoder the cpu policy uses (its weights ship in a PyPI wheel)."""
-    from gnfactor_ros.teachers import build_language_encoder, LanguageEncoderConfig
+    from gnfactor_ros.foundation import build_language_encoder, LanguageEncoderConfig
     return build_language_encoder(LanguageEncoderConfig(backend='minilm', device='cpu'))
 
 

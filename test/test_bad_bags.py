@@ -31,8 +31,8 @@ from gnfactor_ros.suite.bag_player import parse_status, Player
 from gnfactor_ros.suite.health import Health
 from gnfactor_ros.data.demo_steps import demo_episode
 from gnfactor_ros.suite.monitor import ReplayScorer
-from gnfactor_ros.suite.params import load_node_config
-from gnfactor_ros.suite.protocol import BAG_PLAY_STATUS
+from gnfactor_ros.core.params import load_node_config
+from gnfactor_ros.data.protocol import BAG_PLAY_STATUS
 from gnfactor_ros.training.cache import build_dataset, DatasetConfig
 from ros_probe import private_domain_id, Probe, start_node, use_domain, wait_for
 

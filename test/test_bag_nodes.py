@@ -15,7 +15,7 @@ from gnfactor_ros.data.bag_reader import read_messages
 from gnfactor_ros.ros import qos
 from gnfactor_ros.suite.bag_player import parse_status
 from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, diagnostic_values
-from gnfactor_ros.suite.protocol import BAG_PLAY_STATUS, DIAGNOSTICS
+from gnfactor_ros.data.protocol import BAG_PLAY_STATUS, DIAGNOSTICS
 from ros_probe import private_domain_id, Probe, start_node, use_domain, wait_for
 
 pytestmark = pytest.mark.dds       # starts node processes that talk over DDS

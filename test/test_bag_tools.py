@@ -21,7 +21,7 @@ from gnfactor_ros.suite.bag_player import parse_status, Player
 from gnfactor_ros.suite.bag_record import (BagRecordConfig, contract_spec, prepare_output,
                                            record_topics, Recorder, subscription_qos)
 from gnfactor_ros.suite.health import Health
-from gnfactor_ros.suite.params import load_node_config
+from gnfactor_ros.core.params import load_node_config
 
 ROOT = Path(__file__).resolve().parents[1]
 BAG = ROOT / 'bags' / 'push_button_v02_s0002'          # the shortest shipped bag (3.8 s)

@@ -13,7 +13,7 @@ from gnfactor_ros.data.bag_reader import read_messages
 from gnfactor_ros.data.calibration import Calibration
 from gnfactor_ros.data.clouds import cloud_to_points
 from gnfactor_ros.suite.camera_ingest import CameraIngest, CameraIngestConfig, load_calibration
-from gnfactor_ros.suite.params import load_node_config
+from gnfactor_ros.core.params import load_node_config
 from gnfactor_ros.core.rejection import Rejected
 
 BAG = Path(__file__).resolve().parents[1] / 'bags' / 'push_button_v00_s0000'

@@ -125,7 +125,7 @@ def test_rclpy_reads_our_bytes_with_the_same_layout(bag_cloud):
 
 
 def test_voxelizer_stage_keeps_the_latest_cloud_and_its_stamp(bag_cloud):
-    from gnfactor_ros.suite.params import load_node_config
+    from gnfactor_ros.core.params import load_node_config
     from gnfactor_ros.suite.voxelizer_node import VoxelizerConfig, VoxelizerStage
     stage = VoxelizerStage(load_node_config(VoxelizerConfig, 'voxelizer', {'model_config': 'cpu'}))
     for stamp in (1, 2, 3):

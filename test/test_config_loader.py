@@ -183,7 +183,7 @@ def test_sim_config_goes_through_the_loader(tmp_path):
 
 
 def test_teacher_config_goes_through_the_loader():
-    from gnfactor_ros.teachers.config import teacher_config_from_dict
+    from gnfactor_ros.foundation.config import teacher_config_from_dict
     with pytest.raises(ConfigError, match=r'^teacher.pool=2.0: expected int, got float$'):
         teacher_config_from_dict({'pool': 2.0})
     with pytest.raises(ConfigError, match=r"^teacher.language.max_tokens='77': expected int"):
@@ -192,7 +192,7 @@ def test_teacher_config_goes_through_the_loader():
 
 def test_a_node_parameter_of_the_wrong_type_is_refused():
     from gnfactor_ros.suite.executor import ExecutorConfig
-    from gnfactor_ros.suite.params import load_node_config
+    from gnfactor_ros.core.params import load_node_config
     with pytest.raises(ValueError, match=r'^ExecutorConfig.request_steps=1: expected bool, '
                                          'got int$'):
         load_node_config(ExecutorConfig, 'linear_motion_executor', {'request_steps': 1})

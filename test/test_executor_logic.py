@@ -11,8 +11,8 @@ from gnfactor_ros.data import trajectory_messages as tm
 from gnfactor_ros.motion.standin import XArm7StandIn
 from gnfactor_ros.suite.episodes import CellEpisodes, episode_plan, StepSequencer
 from gnfactor_ros.suite.executor import ExecutorConfig, MotionExecutor
-from gnfactor_ros.suite.params import load_node_config
-from gnfactor_ros.suite.protocol import KeyframeCommand, MotionStatus
+from gnfactor_ros.core.params import load_node_config
+from gnfactor_ros.data.protocol import KeyframeCommand, MotionStatus
 
 TARGET = np.array([0.4, 0.1, 0.25])
 UNREACHABLE = np.array([0.70, 0.32, 0.03])     # inside both boxes, 0.77 m out at table height

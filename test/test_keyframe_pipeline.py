@@ -18,9 +18,9 @@ from gnfactor_ros.core.rejection import Rejected
 from gnfactor_ros.suite.camera_ingest import CameraIngest, CameraIngestConfig
 from gnfactor_ros.suite.keyframe_pipeline import (CloudToGrid, DepthClip, FrameToCloud,
                                                   KeyframePipeline, KeyframeQuery)
-from gnfactor_ros.suite.params import load_node_config
+from gnfactor_ros.core.params import load_node_config
 from gnfactor_ros.suite.policy_runner import PolicyConfig, PolicyRunner
-from gnfactor_ros.suite.protocol import StepRequest
+from gnfactor_ros.data.protocol import StepRequest
 from gnfactor_ros.suite.voxelizer_node import VoxelizerConfig, VoxelizerStage
 from gnfactor_ros.training.evaluate import CheckpointPolicy
 

@@ -6,9 +6,9 @@ import pytest
 import torch
 
 from gnfactor_ros.core.scene import ConfigError
-from gnfactor_ros.teachers import (
+from gnfactor_ros.foundation import (
     LanguageEncoderConfig, MissingModelError, build_language_encoder, language_identity)
-from gnfactor_ros.teachers.random_models import write_tiny_clip
+from gnfactor_ros.foundation.random_models import write_tiny_clip
 
 
 @pytest.fixture(scope='module')

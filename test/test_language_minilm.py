@@ -7,7 +7,7 @@ import torch
 
 from gnfactor_ros.core.scene import ConfigError
 from gnfactor_ros.model.config import load_config
-from gnfactor_ros.teachers import (
+from gnfactor_ros.foundation import (
     LanguageEncoderConfig, MissingModelError, build_language_encoder, language_config_from_dict,
     language_identity)
 
@@ -64,7 +64,7 @@ def test_cache_hits_skip_the_model(minilm):
 
 
 def test_a_changed_backend_misses_the_shared_disk_cache(minilm, cache_dir, tmp_path):
-    from gnfactor_ros.teachers.random_models import write_tiny_clip
+    from gnfactor_ros.foundation.random_models import write_tiny_clip
     minilm.encode('slide the block to the target')
     clip = build_language_encoder(LanguageEncoderConfig(
         backend='clip', model=write_tiny_clip(tmp_path / 'clip'), device='cpu',

@@ -10,8 +10,8 @@ from gnfactor_ros.model.config import load_config
 from gnfactor_ros.paths import share_dir
 from gnfactor_ros.data.demo_steps import demo_episode
 from gnfactor_ros.suite.monitor import ReplayScorer, RunBook
-from gnfactor_ros.suite.params import node_defaults
-from gnfactor_ros.suite.protocol import KeyframeCommand
+from gnfactor_ros.core.params import node_defaults
+from gnfactor_ros.data.protocol import KeyframeCommand
 
 BAG = share_dir('bags') / 'push_button_v00_s0000'
 

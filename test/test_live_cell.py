@@ -13,7 +13,7 @@ from gnfactor_ros.sim.live import LiveCell, MAX_ADVANCE_S
 from gnfactor_ros.sim.recorder import EPOCH_NS, EpisodeRecorder
 from gnfactor_ros.sim.tasks.base import keyframe, top_down
 from gnfactor_ros.suite.episodes import EpisodeSpec, SceneEpisodes
-from gnfactor_ros.suite.protocol import MotionStatus, STEP_REQUEST, StepRequest
+from gnfactor_ros.data.protocol import MotionStatus, STEP_REQUEST, StepRequest
 from gnfactor_ros.core.rejection import Rejected
 
 MS = 1_000_000
@@ -235,8 +235,8 @@ def _executor_verdict(executor, sent, start_ns, end_ns):
 
 def _starved_move(cell, monkeypatch, *, stall_s=0.0, **live_options):
     from gnfactor_ros.suite.executor import ExecutorConfig, MotionExecutor
-    from gnfactor_ros.suite.params import load_node_config
-    from gnfactor_ros.suite.protocol import KeyframeCommand
+    from gnfactor_ros.core.params import load_node_config
+    from gnfactor_ros.data.protocol import KeyframeCommand
     t0 = 3 * 10**18
     live = LiveCell(cell, **{'max_advance_s': MAX_ADVANCE_S, **live_options})   # the node's
     first = live.reset('push_button', 0, 0, 'train', t0)

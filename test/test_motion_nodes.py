@@ -19,9 +19,9 @@ from gnfactor_ros.data import trajectory_messages as tm
 from gnfactor_ros.motion.config import load_motion_config
 from gnfactor_ros.motion.robot import XArm7Model
 from gnfactor_ros.ros import qos
-from gnfactor_ros.suite import protocol
+from gnfactor_ros.data import protocol
 from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, diagnostic_values
-from gnfactor_ros.suite.protocol import KeyframeCommand, MotionStatus, StepRequest
+from gnfactor_ros.data.protocol import KeyframeCommand, MotionStatus, StepRequest
 from ros_probe import private_domain_id, Probe, start_node, use_domain, wait_for
 
 pytestmark = pytest.mark.dds       # starts node processes that talk over DDS

@@ -15,7 +15,7 @@ import pytest
 from gnfactor_ros.data import messages, topics
 from gnfactor_ros.data.bag_reader import read_messages
 from gnfactor_ros.ros import qos
-from gnfactor_ros.suite import protocol
+from gnfactor_ros.data import protocol
 from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, diagnostic_values
 from gnfactor_ros.suite.qmap import MARKER_ARRAY
 from ros_probe import Probe, start_node, wait_for

@@ -18,10 +18,10 @@ from gnfactor_ros.model.config import load_config
 from gnfactor_ros.model.field import NeuralFeatureField
 from gnfactor_ros.model.policy import GNFactorPolicy
 from gnfactor_ros.paths import resolve_package_path, share_dir
-from gnfactor_ros.suite.params import load_node_config
+from gnfactor_ros.core.params import load_node_config
 from gnfactor_ros.suite.policy_runner import (build_policy, PolicyConfig, PolicyRunner,
                                               PolicyStartupError)
-from gnfactor_ros.suite.protocol import KeyframeCommand, StepRequest
+from gnfactor_ros.data.protocol import KeyframeCommand, StepRequest
 from gnfactor_ros.core.rejection import Rejected
 
 CPU = load_config('cpu')

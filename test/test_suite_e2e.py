@@ -16,7 +16,7 @@ import pytest
 from gnfactor_ros.data import messages, topics
 from gnfactor_ros.sim.camera_load_bag import write_camera_load_bag
 from gnfactor_ros.ros import qos
-from gnfactor_ros.suite import protocol
+from gnfactor_ros.data import protocol
 from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, diagnostic_values
 from ros_probe import Probe, start_node, wait_for
 

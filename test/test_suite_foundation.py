@@ -9,10 +9,10 @@ from rclpy.serialization import deserialize_message
 from gnfactor_ros.data import messages
 from gnfactor_ros.launch.process import node_command, ros_environment
 from gnfactor_ros.ros.node import message_class
-from gnfactor_ros.suite import protocol
+from gnfactor_ros.data import protocol
 from gnfactor_ros.suite.health import diagnostic_values, Health, OK, WARN
-from gnfactor_ros.suite.params import (build_config, load_node_config, node_defaults,
-                                       node_file, param)
+from gnfactor_ros.core.params import (build_config, load_node_config, node_defaults,
+                                      node_file, param)
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ import yaml
 
 from gnfactor_ros.data import messages
 from gnfactor_ros.ros import qos
-from gnfactor_ros.suite import protocol
+from gnfactor_ros.data import protocol
 from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, diagnostic_values
 from ros_probe import Probe, start_node, wait_for
 

@@ -7,11 +7,11 @@ import pytest
 import torch
 
 from gnfactor_ros.core.scene import ConfigError
-from gnfactor_ros.teachers import (
+from gnfactor_ros.foundation import (
     FeatureCache, FeatureMap, TeacherConfig, TeacherIdentity, TeacherView, build_teacher,
     cached_features, open_feature_cache, plan_resize, precompute_features,
     teacher_config_from_dict)
-from gnfactor_ros.teachers.precompute import as_view
+from gnfactor_ros.foundation.precompute import as_view
 from test_teachers_sd import write_tiny_vae
 from test_teachers_vision import write_tiny_clip_vision
 

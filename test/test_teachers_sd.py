@@ -5,8 +5,8 @@ import pytest
 import torch
 
 from gnfactor_ros.core.scene import ConfigError
-from gnfactor_ros.teachers import MissingModelError, TeacherConfig, build_teacher
-from gnfactor_ros.teachers.random_models import write_tiny_clip
+from gnfactor_ros.foundation import MissingModelError, TeacherConfig, build_teacher
+from gnfactor_ros.foundation.random_models import write_tiny_clip
 
 
 def write_tiny_vae(folder, seed=0):

@@ -6,7 +6,7 @@ import torch
 
 from gnfactor_ros.core.synthetic_scene import FIRST_BOX_ID, TABLE_ID, render_tabletop
 from gnfactor_ros.model.config import load_config
-from gnfactor_ros.teachers import TeacherConfig, build_teacher
+from gnfactor_ros.foundation import TeacherConfig, build_teacher
 
 
 @pytest.fixture(scope='module')

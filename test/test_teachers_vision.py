@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from gnfactor_ros.teachers import TeacherConfig, build_teacher
-from gnfactor_ros.teachers.vision import CLIP_MEAN, CLIP_STD
+from gnfactor_ros.foundation import TeacherConfig, build_teacher
+from gnfactor_ros.foundation.vision import CLIP_MEAN, CLIP_STD
 
 
 def write_tiny_clip_vision(folder, seed=0):

@@ -8,7 +8,7 @@ from gnfactor_ros.data import messages, topics
 from gnfactor_ros.data import trajectory_messages as tm
 from gnfactor_ros.motion.trajectory_gate import TrajectoryGate
 from gnfactor_ros.sim.live import StandInArm, XArm7SimConfig
-from gnfactor_ros.suite.params import load_node_config
+from gnfactor_ros.core.params import load_node_config
 from gnfactor_ros.core.rejection import Rejected
 
 MS = 1_000_000

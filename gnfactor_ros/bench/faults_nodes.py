@@ -23,9 +23,9 @@ from gnfactor_ros.data import messages, topics
 from gnfactor_ros.data import trajectory_messages as tm
 from gnfactor_ros.launch.process import NodeProcess
 from gnfactor_ros.ros import qos
-from gnfactor_ros.suite import protocol
+from gnfactor_ros.data import protocol
 from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, diagnostic_values
-from gnfactor_ros.suite.protocol import KeyframeCommand, MotionStatus
+from gnfactor_ros.data.protocol import KeyframeCommand, MotionStatus
 
 # Every status, also two published back to back (the node's latched profile keeps 10).
 STATUS_QOS = qos.from_bag(topics.LATCHED_QOS._replace(depth=50))
@@ -459,7 +459,7 @@ def frame_flood(env: FaultEnv) -> tuple[str, bool]:
        'said once; the stand-in exits 0', timeout_s=240)
 def scene_episode(env: FaultEnv) -> tuple[str, bool]:
     from gnfactor_ros.sim.cell import SimCell
-    from gnfactor_ros.suite.protocol import StepRequest
+    from gnfactor_ros.data.protocol import StepRequest
     task, variation, seed = 'push_button', 1, 3
     cell = SimCell(render='none')
     try:

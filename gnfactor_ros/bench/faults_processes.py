@@ -235,7 +235,7 @@ def killed_policy(env: FaultEnv) -> tuple[str, bool]:
 @fault('7: unknown -p, unknown in a params file, non-finite -p (node start)',
        'each node exits 1 with one line naming the parameter (the known ones listed)')
 def node_parameters(env: FaultEnv) -> tuple[str, bool]:
-    from gnfactor_ros.suite.params import node_file
+    from gnfactor_ros.core.params import node_file
     node = 'linear_motion_executor'
     typo = env.folder('params') / f'{node}.yaml'
     typo.write_text(node_file(node).read_text() + '    stale_aftr_s: 1.0\n')
@@ -307,7 +307,7 @@ def killed_recording(env: FaultEnv) -> tuple[str, bool]:
     from gnfactor_ros.data.bag_reader import read_messages
     from gnfactor_ros.ros import qos
     from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, diagnostic_values
-    from gnfactor_ros.suite.protocol import DIAGNOSTICS
+    from gnfactor_ros.data.protocol import DIAGNOSTICS
     domain = env.domain_id()
     output = env.folder('record') / 'killed'
     record = env.node('bag_record', domain, output=str(output), topics=[topics.JOINT_STATES])

@@ -33,14 +33,14 @@ from gnfactor_ros.motion import LinearMotionPlanner, load_motion_config
 from gnfactor_ros.paths import share_dir
 from gnfactor_ros.ros import qos
 from gnfactor_ros.ros.probe import Probe
-from gnfactor_ros.suite import protocol
+from gnfactor_ros.data import protocol
 from gnfactor_ros.suite.camera_ingest import CameraIngest, CameraIngestConfig
 from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, diagnostic_values
 from gnfactor_ros.data.demo_steps import demo_episode
-from gnfactor_ros.suite.params import load_node_config
+from gnfactor_ros.core.params import load_node_config
 from gnfactor_ros.suite.policy_runner import PolicyConfig, PolicyRunner
 from gnfactor_ros.suite.voxelizer_node import VoxelizerConfig, VoxelizerStage
-from gnfactor_ros.teachers.random_models import write_tiny_clip
+from gnfactor_ros.foundation.random_models import write_tiny_clip
 
 LOG = logging.getLogger(__name__)
 STAGES = ('ingest', 'voxelizer', 'policy', 'end to end')

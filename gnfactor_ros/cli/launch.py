@@ -11,7 +11,7 @@ import yaml
 from gnfactor_ros.launch.launcher import handle_stop_signals, Launcher
 from gnfactor_ros.launch.profiles import load_profile, Profile, PROFILES
 from gnfactor_ros.launch.summary import format_summary, plot_summary
-from gnfactor_ros.suite.params import load_node_config
+from gnfactor_ros.core.params import load_node_config
 
 HELP = ('start the node suite as separate processes: replay (a shipped bag drives it open loop), '
         'sim (closed loop on the simulated cell) or real (cameras and arm from outside)')

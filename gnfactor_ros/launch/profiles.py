@@ -29,7 +29,7 @@ import yaml
 
 from gnfactor_ros.launch.process import NODES
 from gnfactor_ros.paths import config_dir
-from gnfactor_ros.suite.params import load_node_config
+from gnfactor_ros.core.params import load_node_config
 
 PROFILES = ('replay', 'sim', 'real')
 # The nodes that read the scene (N, bounds, keyframe box) from their model_config: one scene.

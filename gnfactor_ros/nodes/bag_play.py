@@ -29,7 +29,7 @@ from gnfactor_ros.ros import qos
 from gnfactor_ros.ros.node import message_class, run_node, StartupError, SuiteNode
 from gnfactor_ros.suite.bag_play_plan import BagPlayConfig, plan_playback
 from gnfactor_ros.suite.bag_player import Player
-from gnfactor_ros.suite.protocol import BAG_PLAY_STATUS
+from gnfactor_ros.data.protocol import BAG_PLAY_STATUS
 from gnfactor_ros.suite.waiting import SubscriberWait
 
 ACK_TIMEOUT_S = 2.0

@@ -19,7 +19,7 @@ from gnfactor_ros.data.clouds import POINT_CLOUD2
 from gnfactor_ros.ros import qos
 from gnfactor_ros.ros.node import run_node, StartupError, SuiteNode
 from gnfactor_ros.suite.camera_ingest import CameraIngest, CameraIngestConfig
-from gnfactor_ros.suite.protocol import POINTS
+from gnfactor_ros.data.protocol import POINTS
 from gnfactor_ros.suite.waiting import Expected, InputWatch
 
 

@@ -27,8 +27,8 @@ from gnfactor_ros.ros.node import run_node, StartupError, SuiteNode
 from gnfactor_ros.suite.episodes import CellEpisodes
 from gnfactor_ros.suite.executor import (ExecutorConfig, MotionExecutor, Outputs,
                                          outside_arm_workspace)
-from gnfactor_ros.suite.protocol import (GRIPPER_COMMAND, KEYFRAME, KeyframeCommand,
-                                         MOTION_STATUS, STEP_REQUEST, StepRequest, TRAJECTORY)
+from gnfactor_ros.data.protocol import (GRIPPER_COMMAND, KEYFRAME, KeyframeCommand,
+                                        MOTION_STATUS, STEP_REQUEST, StepRequest, TRAJECTORY)
 from gnfactor_ros.suite.waiting import Expected, InputWatch
 
 

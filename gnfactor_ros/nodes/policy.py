@@ -16,7 +16,7 @@ from gnfactor_ros.data import messages, topics
 from gnfactor_ros.data.clouds import POINT_CLOUD2
 from gnfactor_ros.ros import qos
 from gnfactor_ros.ros.node import run_node, StartupError, SuiteNode
-from gnfactor_ros.suite import protocol
+from gnfactor_ros.data import protocol
 from gnfactor_ros.suite.policy_runner import PolicyConfig, PolicyRunner, PolicyStartupError
 from gnfactor_ros.suite.qmap import MARKER_ARRAY
 

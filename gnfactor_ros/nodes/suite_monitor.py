@@ -21,7 +21,7 @@ from gnfactor_ros.data.bag_check import BadBag, refuse_if_none_readable
 from gnfactor_ros.model.config import load_config
 from gnfactor_ros.ros import qos
 from gnfactor_ros.ros.node import run_node, StartupError, SuiteNode
-from gnfactor_ros.suite import protocol
+from gnfactor_ros.data import protocol
 from gnfactor_ros.suite.bag_play_plan import bag_sequence, resolve_bag
 from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, diagnostic_values
 from gnfactor_ros.suite.monitor import ReplayScorer, RunBook, SuiteMonitorConfig

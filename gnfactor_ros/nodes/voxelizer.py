@@ -15,7 +15,7 @@ from gnfactor_ros.data.clouds import POINT_CLOUD2
 from gnfactor_ros.ros import qos
 from gnfactor_ros.ros.node import run_node, StartupError, SuiteNode
 from gnfactor_ros.data import messages
-from gnfactor_ros.suite.protocol import POINTS, VOXEL_GRID, VOXEL_SCENE
+from gnfactor_ros.data.protocol import POINTS, VOXEL_GRID, VOXEL_SCENE
 from gnfactor_ros.suite.voxelizer_node import VoxelizerConfig, VoxelizerStage
 
 

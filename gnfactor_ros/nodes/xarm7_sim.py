@@ -34,8 +34,8 @@ from gnfactor_ros.sim.config import load_sim_config
 from gnfactor_ros.sim.live import LiveCell, MAX_ADVANCE_S, StandInArm, XArm7SimConfig
 from gnfactor_ros.suite.episodes import episode_plan, SceneEpisodes
 from gnfactor_ros.suite.waiting import SubscriberWait
-from gnfactor_ros.suite.protocol import (GRIPPER_COMMAND, MOTION_STATUS, MotionStatus,
-                                         STEP_REQUEST, TRAJECTORY)
+from gnfactor_ros.data.protocol import (GRIPPER_COMMAND, MOTION_STATUS, MotionStatus,
+                                        STEP_REQUEST, TRAJECTORY)
 from gnfactor_ros.core.rejection import Rejected
 
 

@@ -1,6 +1,6 @@
 """SuiteNode: the shell every gnfactor_ros node shares, and `run_node`, every node's main().
 
-- Parameters: each field of the node's config dataclass (gnfactor_ros.suite.params) is declared
+- Parameters: each field of the node's config dataclass (gnfactor_ros.core.params) is declared
   with its description and the default of config/<node>.yaml; the values it ends up with (file,
   --params-file, -p) build the config, validated by the dataclass.
 - Messages travel as CDR bytes (`raw=True` subscriptions, publishing bytes) and are
@@ -33,8 +33,8 @@ from gnfactor_ros.ros.stop_signals import StopSignals
 from gnfactor_ros.runtime import keep_freed_memory
 from gnfactor_ros.suite.estop import APPLY, COPY, EstopFilter, EstopSample
 from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, Health
-from gnfactor_ros.suite.params import build_config, description, field_types, node_defaults
-from gnfactor_ros.suite.protocol import DIAGNOSTICS, EMERGENCY_STOP
+from gnfactor_ros.core.params import build_config, description, field_types, node_defaults
+from gnfactor_ros.data.protocol import DIAGNOSTICS, EMERGENCY_STOP
 from gnfactor_ros.core.rejection import Rejected
 from gnfactor_ros.suite.waiting import InputWatch
 

@@ -51,7 +51,7 @@ from gnfactor_ros.motion.standin import HOLD_TOLERANCE_RAD, XArm7StandIn
 from gnfactor_ros.motion.trajectory_gate import TrajectoryGate
 from gnfactor_ros.sim import recorder
 from gnfactor_ros.sim.physics import CellPhysics
-from gnfactor_ros.suite.params import param
+from gnfactor_ros.core.params import param
 from gnfactor_ros.core.rejection import Rejected
 
 Messages = recorder.Messages

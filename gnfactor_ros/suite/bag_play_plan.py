@@ -30,7 +30,7 @@ from gnfactor_ros.data import messages
 from gnfactor_ros.data.bag_check import (BadBag, find_bags, open_bag,
                                          refuse_if_none_readable)
 from gnfactor_ros.paths import share_dir
-from gnfactor_ros.suite.params import param
+from gnfactor_ros.core.params import param
 
 logger = logging.getLogger(__name__)
 NS = 1_000_000_000

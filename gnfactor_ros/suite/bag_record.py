@@ -34,7 +34,7 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosReliability
 from gnfactor_ros.data.bag_writer import BagWriter
 from gnfactor_ros.data.topics import camera_topics, cell_topics, TopicSpec
 from gnfactor_ros.suite.bag_play_plan import check_topic
-from gnfactor_ros.suite.params import param
+from gnfactor_ros.core.params import param
 
 logger = logging.getLogger(__name__)
 CELL_CAMERAS = ('front', 'left', 'right')

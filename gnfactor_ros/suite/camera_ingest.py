@@ -42,7 +42,7 @@ from gnfactor_ros.data.calibration import Calibration, CameraCalibration
 from gnfactor_ros.data.clouds import points_to_cloud
 from gnfactor_ros.suite.health import Health
 from gnfactor_ros.suite.keyframe_pipeline import FrameToCloud
-from gnfactor_ros.suite.params import param
+from gnfactor_ros.core.params import param
 from gnfactor_ros.core.rejection import Rejected
 
 LOG = logging.getLogger(__name__)

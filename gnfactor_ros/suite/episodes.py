@@ -1,4 +1,4 @@
-"""The episode runner of the step protocol (suite/protocol.py), without rclpy.
+"""The episode runner of the step protocol (data/protocol.py), without rclpy.
 
 StepSequencer is the core both runners share: it asks for step k of episode e (a latched
 StepRequest), decides which MotionStatus ends that step, and when a step that got no word for
@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 
-from gnfactor_ros.suite.protocol import MotionStatus, STEP_REQUEST, StepRequest
+from gnfactor_ros.data.protocol import MotionStatus, STEP_REQUEST, StepRequest
 
 Messages = list[tuple[str, object]]
 

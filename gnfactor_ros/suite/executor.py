@@ -39,8 +39,8 @@ from gnfactor_ros.data import topics
 from gnfactor_ros.data import trajectory_messages as tm
 from gnfactor_ros.model.config import load_config
 from gnfactor_ros.motion.plan import JointTrajectoryPlan
-from gnfactor_ros.suite.params import param
-from gnfactor_ros.suite.protocol import KEYFRAME_FIELDS, KeyframeCommand, MotionStatus
+from gnfactor_ros.core.params import param
+from gnfactor_ros.data.protocol import KEYFRAME_FIELDS, KeyframeCommand, MotionStatus
 from gnfactor_ros.core.rejection import Rejected
 
 PHASES = ('idle', 'moving', 'gripping')

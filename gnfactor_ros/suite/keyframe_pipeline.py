@@ -66,14 +66,14 @@ class KeyframeStep:
 
 
 class InstructionEmbedding(Protocol):
-    """One encoded instruction (teachers.LanguageEmbedding is one)."""
+    """One encoded instruction (foundation.LanguageEmbedding is one)."""
 
     tokens: torch.Tensor                  # (T, D) float32 token features
     mask: torch.Tensor                    # (T,) bool, True at real tokens
 
 
 class InstructionEncoder(Protocol):
-    """What GridToKeyframe needs of a language encoder (teachers.LanguageEncoder is one)."""
+    """What GridToKeyframe needs of a language encoder (foundation.LanguageEncoder is one)."""
 
     dim: int
     max_tokens: int
@@ -87,8 +87,8 @@ def language_encoder(dim: int, max_tokens: int, *, backend: str = '', model: str
     """The instruction encoder whose width matches perceiver.lang_dim, one per process and
     (backend, max_tokens, model, device): loading one takes seconds, and it caches its
     embeddings per instruction. backend '' = the one lang_dim names (384 minilm, 512 clip)."""
-    from gnfactor_ros.teachers import (build_language_encoder, language_backend_for_width,
-                                       LanguageEncoderConfig)
+    from gnfactor_ros.foundation import (build_language_encoder, language_backend_for_width,
+                                         LanguageEncoderConfig)
     key = (backend or language_backend_for_width(dim), max_tokens, model, device)
     if key not in _ENCODERS:
         _ENCODERS[key] = build_language_encoder(LanguageEncoderConfig(

@@ -27,8 +27,8 @@ from gnfactor_ros.core.action_coding import ActionCoder
 from gnfactor_ros.core.rotation import quaternion_angular_distance
 from gnfactor_ros.data.demo_steps import DemoEpisode
 from gnfactor_ros.suite.bag_play_plan import played_stamp
-from gnfactor_ros.suite.params import param
-from gnfactor_ros.suite.protocol import KeyframeCommand, StepRequest
+from gnfactor_ros.core.params import param
+from gnfactor_ros.data.protocol import KeyframeCommand, StepRequest
 
 
 MODES = ('replay', 'sim', 'live')

@@ -13,7 +13,7 @@ import importlib.util
 import sys
 from pathlib import Path
 
-from gnfactor_ros.suite.params import node_defaults
+from gnfactor_ros.core.params import node_defaults
 
 # node -> (module, config dataclass); the node's own file holds its one-line summary.
 NODE_CONFIGS = {

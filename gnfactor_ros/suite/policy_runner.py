@@ -45,8 +45,8 @@ from gnfactor_ros.model.policy import GNFactorPolicy, PRECISIONS, PredictedKeyfr
 from gnfactor_ros.suite.health import Health
 from gnfactor_ros.suite.keyframe_pipeline import (GridToKeyframe, InstructionEncoder,
                                                   language_encoder)
-from gnfactor_ros.suite.params import param
-from gnfactor_ros.suite.protocol import KeyframeCommand, StepRequest, VOXEL_SCENE
+from gnfactor_ros.core.params import param
+from gnfactor_ros.data.protocol import KeyframeCommand, StepRequest, VOXEL_SCENE
 from gnfactor_ros.suite.qmap import qmap_markers
 from gnfactor_ros.core.rejection import Rejected
 

@@ -21,7 +21,7 @@ from gnfactor_ros.data.clouds import cloud_to_points, grid_to_cloud, scene_text
 from gnfactor_ros.model.config import load_config
 from gnfactor_ros.suite.health import Health
 from gnfactor_ros.suite.keyframe_pipeline import CloudToGrid
-from gnfactor_ros.suite.params import param
+from gnfactor_ros.core.params import param
 from gnfactor_ros.core.rejection import Rejected
 
 

@@ -7,7 +7,7 @@ Layout of a cache directory:
   samples/<id>.npz     per sample, compressed: points (M, 3) float32, colors (M, 3) uint8,
                        view_images (V, H, W, 3) uint8, view_intrinsics (V, 3, 3),
                        view_camera_to_base (V, 4, 4), view_stamps (V,) int64
-  features/            the teacher's feature maps per view (gnfactor_ros.teachers.precompute's
+  features/            the teacher's feature maps per view (gnfactor_ros.foundation.precompute's
                        cache: float16, palette-compressed for sim_semantic), read at load()
 
 A bag's content hash is the sha256 of its metadata.yaml bytes plus the name, size and mtime (ns)
@@ -36,8 +36,8 @@ from gnfactor_ros.core.atomic import atomic_write
 from gnfactor_ros.core.scene import ConfigError, require
 from gnfactor_ros.data.bag_check import find_bags, split_bad
 from gnfactor_ros.model.config import load_config
-from gnfactor_ros.teachers import TeacherConfig, build_teacher, open_feature_cache
-from gnfactor_ros.teachers.registry import teacher_backends
+from gnfactor_ros.foundation import TeacherConfig, build_teacher, open_feature_cache
+from gnfactor_ros.foundation.registry import teacher_backends
 from gnfactor_ros.training.sample import RawSample, TargetViews
 
 LOG = logging.getLogger(__name__)
@@ -52,7 +52,7 @@ class DatasetConfig:
     """What a dataset cache is built with (every field but teacher_device is in its hash)."""
 
     model_config: str = 'cpu'         # model config name or YAML path (validated: it must load)
-    teacher: str = 'sim_semantic'     # teacher backend (gnfactor_ros.teachers)
+    teacher: str = 'sim_semantic'     # teacher backend (gnfactor_ros.foundation)
     teacher_model: str = ''           # the teacher's model folder / hub id ('' = its default)
     views_per_sample: int = 0         # target views kept per sample (0 = all recorded)
     feature_pool: int = 1             # average-pool the teacher maps by this factor

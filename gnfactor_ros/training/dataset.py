@@ -26,8 +26,8 @@ from gnfactor_ros.core.voxelizer import Voxelizer
 from gnfactor_ros.model.batch import BatchKey, make_proprio
 from gnfactor_ros.model.config import GNFactorConfig
 from gnfactor_ros.model.rays import sample_ray_batch
-from gnfactor_ros.teachers import (LanguageEncoder, LanguageEncoderConfig, build_language_encoder,
-                                   language_backend_for_width)
+from gnfactor_ros.foundation import (LanguageEncoder, LanguageEncoderConfig,
+                                     build_language_encoder, language_backend_for_width)
 from gnfactor_ros.training.cache import DatasetCache, DatasetConfig, build_dataset
 from gnfactor_ros.training.sample import RawSample
 

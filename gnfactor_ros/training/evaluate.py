@@ -297,7 +297,7 @@ def offline_metrics(predictor, bags: Sequence[Path], *, coder: ActionCoder | Non
     """
     from gnfactor_ros.data.demo_steps import demo_episode
     from gnfactor_ros.suite.monitor import ReplayScorer
-    from gnfactor_ros.suite.protocol import KeyframeCommand
+    from gnfactor_ros.data.protocol import KeyframeCommand
     if coder is None:
         config = getattr(predictor, 'config', None)
         if config is None:

@@ -33,7 +33,7 @@ from gnfactor_ros.data import messages, topics
 from gnfactor_ros.data.bag_reader import bag_topics, load_episode, read_messages
 from gnfactor_ros.data.demo_steps import demo_episode
 from gnfactor_ros.suite.keyframe_pipeline import FrameToCloud
-from gnfactor_ros.teachers import Teacher, TeacherView, precompute_features
+from gnfactor_ros.foundation import Teacher, TeacherView, precompute_features
 
 LOG = logging.getLogger(__name__)
 # An expert keyframe matches a discovered one within this distance (same gripper state).

@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from gnfactor_ros.core.atomic import atomic_write
-from gnfactor_ros.teachers.teacher import FeatureMap, TeacherIdentity
+from gnfactor_ros.foundation.teacher import FeatureMap, TeacherIdentity
 
 _SAFE = re.compile(r'[^A-Za-z0-9._-]+')
 

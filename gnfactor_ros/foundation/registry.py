@@ -12,7 +12,7 @@ import importlib
 
 from gnfactor_ros.core.scene import ConfigError
 
-_PACKAGE = 'gnfactor_ros.teachers'
+_PACKAGE = 'gnfactor_ros.foundation'
 
 _LANGUAGE: dict[str, str | type] = {
     'clip': f'{_PACKAGE}.clip_text:ClipTextEncoder',

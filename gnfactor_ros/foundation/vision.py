@@ -14,8 +14,8 @@ from typing import Callable, ClassVar, Mapping
 import numpy as np
 import torch
 
-from gnfactor_ros.teachers.loading import load_pretrained
-from gnfactor_ros.teachers.teacher import Teacher, plan_resize, resize_image
+from gnfactor_ros.foundation.loading import load_pretrained
+from gnfactor_ros.foundation.teacher import Teacher, plan_resize, resize_image
 
 CLIP_MEAN = (0.48145466, 0.4578275, 0.40821073)   # OpenAI CLIP preprocessing
 CLIP_STD = (0.26862954, 0.26130258, 0.27577711)

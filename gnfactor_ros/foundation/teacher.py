@@ -19,10 +19,10 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from gnfactor_ros.teachers.config import TeacherConfig
+from gnfactor_ros.foundation.config import TeacherConfig
 from gnfactor_ros.core.device import resolve_device
-from gnfactor_ros.teachers.loading import ModelSource, resolve_source, torch_dtype
-from gnfactor_ros.teachers.registry import teacher_class
+from gnfactor_ros.foundation.loading import ModelSource, resolve_source, torch_dtype
+from gnfactor_ros.foundation.registry import teacher_class
 
 LOG = logging.getLogger(__name__)
 

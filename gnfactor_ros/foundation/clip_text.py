@@ -11,7 +11,7 @@ from __future__ import annotations
 import torch
 
 from gnfactor_ros.core.scene import ConfigError
-from gnfactor_ros.teachers.language import EncodedBatch, LanguageEncoder
+from gnfactor_ros.foundation.language import EncodedBatch, LanguageEncoder
 
 
 class ClipTextEncoder(LanguageEncoder):

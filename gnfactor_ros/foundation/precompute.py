@@ -6,7 +6,7 @@ whose file already holds the same content hash (image, segmentation, description
 teacher that uses it, the instruction) is skipped without running the teacher; a different teacher
 identity (backend, model, settings) is a different cache directory, so it always recomputes.
 Training opens the same directory with open_feature_cache(config, root), which loads no weights.
-See gnfactor_ros.teachers.cache for the file format and the size per view.
+See gnfactor_ros.foundation.cache for the file format and the size per view.
 """
 
 from __future__ import annotations
@@ -20,9 +20,9 @@ from typing import Iterable, Mapping, Union
 import numpy as np
 from tqdm import tqdm
 
-from gnfactor_ros.teachers.cache import FeatureCache
-from gnfactor_ros.teachers.config import TeacherConfig
-from gnfactor_ros.teachers.teacher import FeatureMap, Teacher, describe_teacher
+from gnfactor_ros.foundation.cache import FeatureCache
+from gnfactor_ros.foundation.config import TeacherConfig
+from gnfactor_ros.foundation.teacher import FeatureMap, Teacher, describe_teacher
 
 
 @dataclass(frozen=True)

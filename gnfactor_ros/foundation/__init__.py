@@ -10,19 +10,19 @@ so that training never runs a teacher. Model-backed backends import transformers
 when built; a missing model raises MissingModelError with what was tried and how to provide it.
 """
 
-from gnfactor_ros.teachers.cache import EmbeddingCache, FeatureCache
-from gnfactor_ros.teachers.config import (
+from gnfactor_ros.foundation.cache import EmbeddingCache, FeatureCache
+from gnfactor_ros.foundation.config import (
     LanguageEncoderConfig, TeacherConfig, language_config_from_dict, teacher_config_from_dict)
-from gnfactor_ros.teachers.language import (
+from gnfactor_ros.foundation.language import (
     LanguageEmbedding, LanguageEncoder, build_language_encoder, language_backend_for_width,
     language_identity)
-from gnfactor_ros.teachers.loading import MissingModelError, ModelSource, resolve_source
-from gnfactor_ros.teachers.precompute import (
+from gnfactor_ros.foundation.loading import MissingModelError, ModelSource, resolve_source
+from gnfactor_ros.foundation.precompute import (
     PrecomputeReport, TeacherView, cached_features, feature_cache, open_feature_cache,
     precompute_features)
-from gnfactor_ros.teachers.registry import (
+from gnfactor_ros.foundation.registry import (
     language_backends, register_language_backend, register_teacher_backend, teacher_backends)
-from gnfactor_ros.teachers.teacher import (
+from gnfactor_ros.foundation.teacher import (
     FeatureMap, ResizePlan, Teacher, TeacherIdentity, build_teacher, describe_teacher,
     plan_resize)
 

@@ -16,7 +16,7 @@ import torch
 
 from gnfactor_ros.core.config_loader import build_dataclass
 from gnfactor_ros.core.scene import ConfigError, require
-from gnfactor_ros.teachers.registry import language_backends, teacher_backends
+from gnfactor_ros.foundation.registry import language_backends, teacher_backends
 
 DTYPES = ('float32', 'float16', 'bfloat16')
 

@@ -20,12 +20,12 @@ from typing import Mapping
 import numpy as np
 import torch
 
-from gnfactor_ros.teachers.config import TeacherConfig
-from gnfactor_ros.teachers.language import (
+from gnfactor_ros.foundation.config import TeacherConfig
+from gnfactor_ros.foundation.language import (
     LanguageEncoder, build_language_encoder, language_identity)
-from gnfactor_ros.teachers.loading import ModelSource
-from gnfactor_ros.teachers.registry import language_class
-from gnfactor_ros.teachers.teacher import Teacher
+from gnfactor_ros.foundation.loading import ModelSource
+from gnfactor_ros.foundation.registry import language_class
+from gnfactor_ros.foundation.teacher import Teacher
 
 
 def pixel_descriptions(ids: np.ndarray, descriptions: Mapping[int, str],

@@ -15,11 +15,11 @@ from typing import ClassVar, Sequence
 
 import torch
 
-from gnfactor_ros.teachers.cache import EmbeddingCache
-from gnfactor_ros.teachers.config import LanguageEncoderConfig
+from gnfactor_ros.foundation.cache import EmbeddingCache
+from gnfactor_ros.foundation.config import LanguageEncoderConfig
 from gnfactor_ros.core.device import resolve_device
-from gnfactor_ros.teachers.loading import load_pretrained, ModelSource, resolve_source
-from gnfactor_ros.teachers.registry import language_class
+from gnfactor_ros.foundation.loading import load_pretrained, ModelSource, resolve_source
+from gnfactor_ros.foundation.registry import language_class
 
 LOG = logging.getLogger(__name__)
 

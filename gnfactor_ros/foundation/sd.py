@@ -37,9 +37,9 @@ import numpy as np
 import torch
 
 from gnfactor_ros.core.scene import ConfigError
-from gnfactor_ros.teachers.config import LanguageEncoderConfig, TeacherConfig
-from gnfactor_ros.teachers.loading import MissingModelError, load_pretrained, missing_message
-from gnfactor_ros.teachers.teacher import Teacher, plan_resize, resize_image
+from gnfactor_ros.foundation.config import LanguageEncoderConfig, TeacherConfig
+from gnfactor_ros.foundation.loading import MissingModelError, load_pretrained, missing_message
+from gnfactor_ros.foundation.teacher import Teacher, plan_resize, resize_image
 
 NOISE_SEED = 42   # ODISE's shared noise seed
 
@@ -121,7 +121,7 @@ class SdUnetTeacher(_StableDiffusionTeacher):
     def _load(self) -> None:
         from diffusers import UNet2DConditionModel
 
-        from gnfactor_ros.teachers.clip_text import ClipTextEncoder
+        from gnfactor_ros.foundation.clip_text import ClipTextEncoder
 
         self._load_vae()
         unet = load_pretrained(UNet2DConditionModel.from_pretrained, self.source,
