@@ -20,6 +20,11 @@ linear_motion_executor:
     gripper_settle_s: 0.15
     gripper_still_rad: 0.005
     gripper_timeout_s: 3.0
-    request_steps: false          # true on a real cell: the executor runs the episodes
+    # The episode runner (suite/episodes.py EpisodeRunner), the same on a real and the sim cell:
+    # an episode per /instruction, once joint states arrived and a policy listens.
+    request_steps: false          # true: this node runs the episodes (the sim and real profiles)
     max_steps: 25                 # the paper's evaluation episode length
-    step_timeout_s: 30.0
+    step_timeout_s: 30.0          # a step with no word this long fails; the episode moves on
+    # After each step, wait this long for a verdict on /gnfactor/step_judgement (the sim cell's
+    # task check; an operator's tool on a real cell); 0 = no judge, the next step at once.
+    judge_timeout_s: 0.0

@@ -1,6 +1,7 @@
 # xarm7_sim: the simulated xArm7. scene '' = the kinematic stand-in (joint, gripper and TCP
 # states at 100 Hz on the node clock, executes trajectories); scene 'cell' = the whole simulated
-# cell live (MuJoCo objects and cameras) and the episode runner of the step protocol.
+# cell live (MuJoCo objects and cameras): the episodes' world and judge (the executor's
+# request_steps runs them, as on a real cell).
 xarm7_sim:
   ros__parameters:
     scene: ''                     # '' | cell
@@ -17,8 +18,6 @@ xarm7_sim:
     episodes_per_task: 1
     seed: 0                       # episode i of a task uses seed + i
     variant: train
-    max_steps: 25
-    step_timeout_s: 30.0          # a step request unanswered this long fails (moves on)
     cameras: true                 # front RGB-D + left/right RGB at the cell's camera rate
     orbit: false                  # the 19 orbit views at rest frames
     segmentation: false           # segmentation images at rest frames
@@ -28,8 +27,8 @@ xarm7_sim:
     max_camera_lag_s: 0.1
     results_path: ''              # YAML of every episode and the success rates, at the end
     # Readiness by signal: the first episode starts once each of these topics (published by
-    # this node) has a subscriber; the sim profile names the policy's step requests, the
-    # executor's joint states and camera_ingest's images. Then start_delay_s.
+    # this node) has a subscriber; the sim profile names the executor's joint states and
+    # camera_ingest's images (the executor then waits for the policy). Then start_delay_s.
     wait_for_subscribers: []
     ready_timeout_s: 120.0        # then start anyway, naming the topics nobody listens to
     start_delay_s: 0.0            # wait before the first episode (after the subscribers)

@@ -9,10 +9,11 @@ import pytest
 from gnfactor_ros.data import messages, topics
 from gnfactor_ros.data import trajectory_messages as tm
 from gnfactor_ros.motion.standin import XArm7StandIn
-from gnfactor_ros.suite.episodes import CellEpisodes, episode_plan, StepSequencer
+from gnfactor_ros.suite.episodes import episode_plan, EpisodeRunner, StepSequencer
 from gnfactor_ros.suite.executor import ExecutorConfig, MotionExecutor
 from gnfactor_ros.core.params import load_node_config
-from gnfactor_ros.data.protocol import KeyframeCommand, MotionStatus
+from gnfactor_ros.data.protocol import (EPISODE, EpisodeEvent, KeyframeCommand, MotionStatus,
+                                        STEP_REQUEST, StepJudgement, StepRequest)
 
 TARGET = np.array([0.4, 0.1, 0.25])
 UNREACHABLE = np.array([0.70, 0.32, 0.03])     # inside both boxes, 0.77 m out at table height
@@ -294,14 +295,60 @@ def test_an_unanswered_request_times_out_and_the_runner_moves_on():
     assert not seq.timed_out(int(5.0 * S)) and seq.timed_out(int(5.5 * S))
 
 
-def test_cell_episodes_start_with_instructions_and_joint_states():
-    runner = CellEpisodes(max_steps=2, step_timeout_s=5.0)
-    assert runner.on_instruction(1) is None                           # no joint states yet
-    request = runner.on_joint_states(2)
-    assert (request.episode, request.step) == (0, 0)
-    assert runner.on_status(status(0, 0, 'done'), 3).step == 1
-    assert runner.on_status(status(0, 1, 'stopped', 'goal_timeout'), 4) is None
-    assert (runner.on_instruction(5).episode, runner.sequencer.request.step) == (1, 0)
+def _sent(out):
+    """(topic, parsed message) of a runner's output."""
+    parse = {EPISODE: EpisodeEvent.from_msg, STEP_REQUEST: StepRequest.from_msg}
+    return [(topic, parse[topic](msg)) for topic, msg in out]
+
+
+def test_the_runner_starts_with_an_instruction_joint_states_and_a_listening_policy():
+    runner = EpisodeRunner(max_steps=2, step_timeout_s=5.0)
+    assert runner.on_instruction(1) == []                             # no joint states yet
+    assert runner.on_joint_states(2) == []                            # nobody asks the policy
+    (_, started), (_, request) = _sent(runner.on_policy_listening(3))
+    assert (started.event, started.episode) == ('started', 0)
+    assert (request.episode, request.step, request.observe_after_ns) == (0, 0, 3)
+    (_, ended), (_, request) = _sent(runner.on_status(status(0, 0, 'done'), 4))
+    assert (ended.event, ended.step, request.step) == ('step_ended', 0, 1)
+    events = [e for _, e in _sent(runner.on_status(status(0, 1, 'stopped', 'goal_timeout'), 5))]
+    assert [e.event for e in events] == ['step_ended', 'ended']
+    assert (events[1].success, events[1].reason, events[1].tally['stops']) == \
+        (False, 'max_steps', 1)
+    topics_out = [t for t, _ in runner.on_instruction(6)]
+    assert topics_out == [EPISODE, STEP_REQUEST] and runner.sequencer.episode == 1
+
+
+def test_a_new_instruction_ends_the_running_episode():
+    runner = EpisodeRunner(max_steps=5, step_timeout_s=5.0)
+    runner.on_joint_states(0), runner.on_policy_listening(0), runner.on_instruction(1)
+    events = [m for t, m in _sent(runner.on_instruction(2)) if t == EPISODE]
+    assert [(e.event, e.episode) for e in events] == [('ended', 0), ('started', 1)]
+    assert events[0].reason == 'new_instruction'
+
+
+def test_with_a_judge_the_runner_waits_and_a_success_ends_the_episode():
+    runner = EpisodeRunner(max_steps=5, step_timeout_s=5.0, judge_timeout_s=2.0)
+    runner.on_joint_states(0), runner.on_policy_listening(0), runner.on_instruction(0)
+    (_, ended), = _sent(runner.on_status(status(0, 0, 'done'), 1 * S))   # no request yet
+    assert ended.event == 'step_ended'
+    assert runner.on_status(status(0, 0, 'done'), 1 * S) == []        # judged, not re-ended
+    assert runner.on_judgement(StepJudgement(0, 1, True), 1 * S) == []   # not that step
+    assert runner.tick(int(2.9 * S)) == []                             # still waiting
+    (_, request), = _sent(runner.on_judgement(StepJudgement(0, 0, False), 2 * S))
+    assert (request.step, request.observe_after_ns) == (1, 2 * S)      # observe after now
+    runner.on_status(status(0, 1, 'refused', 'unreachable'), 3 * S)
+    (_, end), = _sent(runner.on_judgement(StepJudgement(0, 1, True), 3 * S))
+    assert (end.event, end.success, end.reason, end.step) == ('ended', True, 'success', 1)
+    assert end.tally['steps'] == 2 and end.tally['refusals'] == 1
+
+
+def test_a_silent_judge_counts_and_the_episode_goes_on():
+    runner = EpisodeRunner(max_steps=5, step_timeout_s=5.0, judge_timeout_s=2.0)
+    runner.on_joint_states(0), runner.on_policy_listening(0), runner.on_instruction(0)
+    runner.tick(5 * S)                                                 # step 0 timed out
+    (_, request), = _sent(runner.tick(7 * S))                          # no verdict in 2 s
+    assert request.step == 1 and runner.sequencer.tally.judge_timeouts == 1
+    assert runner.sequencer.tally.outcomes == ['timeout']
 
 
 def test_episode_plan_cycles_or_fixes_variations():

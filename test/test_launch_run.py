@@ -225,7 +225,7 @@ def test_a_killed_launcher_leaves_no_node_running(tmp_path):
 
 def test_sim_profile_closes_the_loop_and_scores_an_episode(tmp_path):
     launch = _launch(tmp_path, 'sim', '--set', 'xarm7_sim.tasks=[push_button]',
-                     '--set', 'xarm7_sim.max_steps=2')
+                     '--set', 'linear_motion_executor.max_steps=2')
     output = launch.communicate(timeout=240)[0]
     assert launch.returncode == 0, output[-4000:]
     assert 'xarm7_sim finished (exit code 0)' in output

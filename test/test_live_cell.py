@@ -12,8 +12,8 @@ from gnfactor_ros.data.bag_reader import read_messages
 from gnfactor_ros.sim.live import LiveCell, MAX_ADVANCE_S
 from gnfactor_ros.sim.recorder import EPOCH_NS, EpisodeRecorder
 from gnfactor_ros.sim.tasks.base import keyframe, top_down
-from gnfactor_ros.suite.episodes import EpisodeSpec, SceneEpisodes
-from gnfactor_ros.data.protocol import MotionStatus, STEP_REQUEST, StepRequest
+from gnfactor_ros.suite.episodes import EpisodeSpec, SimEpisodes
+from gnfactor_ros.data.protocol import EpisodeEvent, STEP_JUDGEMENT, StepJudgement
 from gnfactor_ros.core.rejection import Rejected
 
 MS = 1_000_000
@@ -141,34 +141,34 @@ def test_a_stall_is_skipped_not_replayed(cell):
     assert len(stamps) == 10 and stamps[-1] == 3_100 * MS              # back on the clock
 
 
-def test_scene_episodes_request_steps_score_and_move_on(cell):
+def test_sim_episodes_reset_judge_and_move_on(cell):
     live = LiveCell(cell, cameras=True)
-    runner = SceneEpisodes(live, [EpisodeSpec('push_button', 0, 1), EpisodeSpec('turn_tap', 1, 2)],
-                           max_steps=2, step_timeout_s=1.0)
+    world = SimEpisodes(live, [EpisodeSpec('push_button', 0, 1), EpisodeSpec('turn_tap', 1, 2)])
     t0 = 7 * 10**18
-    out = runner.start(t0)
-    request = StepRequest.from_msg(latest(out, STEP_REQUEST))
-    first_frame = messages.stamp_ns(latest(out, topics.color_topic('front')))
-    assert (request.episode, request.step, request.observe_after_ns) == (0, 0, first_frame - 1)
-    assert runner.on_status(MotionStatus(0, 0, 'executing'), t0) == []
-    out = runner.tick(t0 + 300 * MS)
-    out += runner.on_status(MotionStatus(0, 0, 'done'), t0 + 300 * MS)
-    request = StepRequest.from_msg(latest(out, STEP_REQUEST))
-    assert (request.step, request.observe_after_ns) == (1, live.last_frame_ns)
-    assert live.last_frame_ns == t0 + 300 * MS                          # the latest frame
-    out = runner.tick(t0 + 1400 * MS)                                  # step 1 never answered
+    out = world.start(t0)
+    assert latest(out, topics.INSTRUCTION).data == cell.instruction   # starts the runner's
+    assert world.on_event(EpisodeEvent('step_ended', 0, 0), t0) == []    # not bound yet
+    assert world.on_event(EpisodeEvent('started', 4, 0), t0) == [] and world.bound == 4
+    out = world.tick(t0 + 300 * MS)
+    out += world.on_event(EpisodeEvent('step_ended', 4, 0), t0 + 300 * MS)
+    verdict = StepJudgement.from_msg(latest(out, STEP_JUDGEMENT))
+    assert (verdict.episode, verdict.step, verdict.success) == (4, 0, False)
+    assert world.on_event(EpisodeEvent('step_ended', 3, 1), t0) == []   # another runner's
+    tally = {'steps': 2, 'timeouts': 1, 'outcomes': ['done', 'timeout']}
+    out = world.on_event(EpisodeEvent('ended', 4, 1, False, 'max_steps', tally),
+                         t0 + 1400 * MS)
     summary = yaml.safe_load(latest(out, topics.EPISODE).data)
     assert summary['task'] == 'push_button' and summary['success'] is False
-    assert summary['steps'] == 2 and summary['outcomes'] == ['done', 'timeout']
+    assert (summary['steps'], summary['outcomes'], summary['end']) == \
+        (2, ['done', 'timeout'], 'max_steps')
     assert latest(out, topics.INSTRUCTION).data == cell.instruction   # the next episode
-    request = StepRequest.from_msg(latest(out, STEP_REQUEST))
-    assert (request.episode, request.step) == (1, 0)
-    out = runner.on_status(MotionStatus(1, 0, 'refused', 'unreachable'), t0 + 1500 * MS)
-    out += runner.on_status(MotionStatus(1, 1, 'rejected', 'malformed_keyframe'),
-                            t0 + 1600 * MS)
-    assert runner.done and yaml.safe_load(latest(out, topics.EPISODE).data)['refusals'] == 1
-    results = runner.results()
-    assert results['success_rate'] == {'push_button': 0.0, 'turn_tap': 0.0}
+    assert world.index == 1 and world.bound is None
+    world.on_event(EpisodeEvent('started', 5, 0), t0 + 1500 * MS)
+    out = world.on_event(EpisodeEvent('ended', 5, 0, True, 'success', {'steps': 1}),
+                         t0 + 1600 * MS)
+    assert world.done and yaml.safe_load(latest(out, topics.EPISODE).data)['success'] is True
+    results = world.results()
+    assert results['success_rate'] == {'push_button': 0.0, 'turn_tap': 1.0}
     assert [e['seed'] for e in results['episodes']] == [1, 2]
 
 

@@ -21,7 +21,8 @@ from gnfactor_ros.motion.robot import XArm7Model
 from gnfactor_ros.ros import qos
 from gnfactor_ros.data import protocol
 from gnfactor_ros.suite.health import DIAGNOSTIC_ARRAY, diagnostic_values
-from gnfactor_ros.data.protocol import KeyframeCommand, MotionStatus, StepRequest
+from gnfactor_ros.data.protocol import (EpisodeEvent, KeyframeCommand, MotionStatus, StepJudgement,
+                                        StepRequest)
 from ros_probe import private_domain_id, Probe, start_node, use_domain, wait_for
 
 pytestmark = pytest.mark.dds       # starts node processes that talk over DDS
@@ -397,18 +398,21 @@ def test_a_scene_episode_is_run_and_scored(tmp_path, dds_domain):
     cell.close()
     domain = dds_domain
     results = tmp_path / 'results.yaml'
-    # The episode starts once the executor listens to the joint states and the probe (the
-    # policy here) to the step requests: without that, a loaded machine let the probe's first
-    # keyframe reach an executor that had no joint state yet (rejected:no_joint_states).
+    # The sim profile's roles: the cell is the world and the judge, the executor runs the
+    # episode with the runner a real cell uses, the probe is the policy. The cell starts once
+    # the executor listens to its joint states; the runner asks for step 0 once it has them,
+    # the instruction, and the probe subscribed to the step requests.
     sim = start_node('xarm7_sim', domain, tmp_path, scene='cell', tasks=[task],
-                     variations=[variation], seed=seed, max_steps=len(expert),
-                     results_path=str(results), step_timeout_s=20.0,
-                     wait_for_subscribers=[topics.JOINT_STATES, protocol.STEP_REQUEST])
-    executor = start_node('linear_motion_executor', domain, tmp_path)
+                     variations=[variation], seed=seed, results_path=str(results),
+                     wait_for_subscribers=[topics.JOINT_STATES])
+    executor = start_node('linear_motion_executor', domain, tmp_path, request_steps=True,
+                          max_steps=len(expert), step_timeout_s=20.0, judge_timeout_s=20.0)
     probe = Probe('policy_probe')
     nodes = (sim, executor)
     try:
         probe.subscribe(protocol.STEP_REQUEST, messages.STRING, qos.LATCHED)
+        probe.subscribe(protocol.EPISODE, messages.STRING, qos.STATUS)
+        probe.subscribe(protocol.STEP_JUDGEMENT, messages.STRING, qos.STATUS)
         probe.subscribe(topics.EPISODE, messages.STRING, qos.LATCHED)
         probe.subscribe(topics.color_topic('front'), messages.IMAGE, qos.SENSOR)
         keyframes = probe.publisher(protocol.KEYFRAME, messages.JOINT_STATE, qos.STATE)
@@ -434,6 +438,15 @@ def test_a_scene_episode_is_run_and_scored(tmp_path, dds_domain):
         # and arm still reach the press, so the episode succeeds either way.
         assert len(summary['outcomes']) == summary['steps'] and 'done' in summary['outcomes']
         assert set(summary['outcomes']) <= {'done', 'stopped:joint_states_stale'}, summary
+        # The runner's events and the cell's verdicts: one verdict per ended step, the last
+        # one the success that ended the episode.
+        events = [EpisodeEvent.from_msg(m) for m in probe.messages(protocol.EPISODE)]
+        assert [e.event for e in events] == \
+            ['started'] + ['step_ended'] * summary['steps'] + ['ended'], events
+        assert (events[-1].success, events[-1].reason) == (True, 'success')
+        verdicts = [StepJudgement.from_msg(m) for m in probe.messages(protocol.STEP_JUDGEMENT)]
+        assert [v.success for v in verdicts] == [False] * (summary['steps'] - 1) + [True]
+        assert summary['end'] == 'success' and summary['judge_timeouts'] == 0
         frames = probe.messages(topics.color_topic('front'))
         assert frames and abs(messages.stamp_ns(frames[-1]) - probe.now_ns()) < 1e9  # live
         assert wait_for(lambda: sim.poll() is not None, 10, 'xarm7_sim to exit') and \
@@ -454,6 +467,7 @@ def test_request_steps_runs_the_episodes_of_a_real_cell(tmp_path, dds_domain):
     probe = Probe('cell_probe')
     try:
         probe.subscribe(protocol.STEP_REQUEST, messages.STRING, STATUS_QOS)
+        probe.subscribe(protocol.EPISODE, messages.STRING, qos.STATUS)
         joints = probe.publisher(topics.JOINT_STATES, messages.JOINT_STATE, qos.STATE)
         instruction = probe.publisher(topics.INSTRUCTION, messages.STRING, qos.LATCHED)
         wait_for(lambda: probe.node.count_subscribers(topics.INSTRUCTION), 30, 'executor',
@@ -469,7 +483,10 @@ def test_request_steps_runs_the_episodes_of_a_real_cell(tmp_path, dds_domain):
         # Nobody answers: each step times out after 1 s; max_steps 2 ends the episode.
         assert [(r.episode, r.step) for r in map(StepRequest.from_msg, requests)] == [
             (0, 0), (0, 1)]
-        time.sleep(1.3)
+        ended = wait_for(lambda: [e for e in map(EpisodeEvent.from_msg,
+                                                 probe.messages(protocol.EPISODE))
+                                  if e.event == 'ended'], 5, 'the episode to end', (executor,))
+        assert (ended[0].reason, ended[0].tally['timeouts']) == ('max_steps', 2)
         assert len(probe.messages(protocol.STEP_REQUEST)) == 2
         instruction(messages.string('push the blue button'))        # a new episode
         last = wait_for(lambda: len(probe.messages(protocol.STEP_REQUEST)) == 3 and

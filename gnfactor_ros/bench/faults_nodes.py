@@ -469,8 +469,10 @@ def scene_episode(env: FaultEnv) -> tuple[str, bool]:
         cell.close()
     domain = env.domain_id()
     sim = env.node('xarm7_sim', domain, scene='cell', tasks=[task], variations=[variation],
-                   seed=seed, max_steps=len(expert), step_timeout_s=20.0)
-    executor = env.node('linear_motion_executor', domain)
+                   seed=seed)
+    # The sim profile's runner: the executor runs the episode, the cell judges each step.
+    executor = env.node('linear_motion_executor', domain, request_steps=True,
+                        max_steps=len(expert), step_timeout_s=20.0, judge_timeout_s=20.0)
     probe = env.probe(domain, 'policy_probe')
     probe.subscribe(protocol.STEP_REQUEST, messages.STRING, qos.LATCHED)
     probe.subscribe(topics.EPISODE, messages.STRING, qos.LATCHED)

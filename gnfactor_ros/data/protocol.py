@@ -2,9 +2,9 @@
 
 Topics (msgs_doc/protocol.md is the user's version of this):
 - STEP_REQUEST (std_msgs/String YAML, latched): "predict step k of episode e from an observation
-  stamped after t". Published by the episode runner: xarm7_sim with a scene, or the executor
-  with `request_steps` on a real cell. Latched, so a policy started (or restarted) late still
-  answers the outstanding request.
+  stamped after t". Published by the episode runner (the executor with `request_steps`, on the
+  sim cell as on a real one) or, in replay, suite_monitor at each demo step's frame. Latched,
+  so a policy started (or restarted) late still answers the outstanding request.
 - KEYFRAME (sensor_msgs/JointState, reliable): the policy's answer. The JointState's names are
   KEYFRAME_FIELDS and its positions their values, so one standard message carries the whole
   action atomically and `ros2 topic echo` shows it labelled. header.stamp is the camera stamp
@@ -12,6 +12,13 @@ Topics (msgs_doc/protocol.md is the user's version of this):
 - MOTION_STATUS (std_msgs/String YAML, latched): the executor's word on a keyframe: executing,
   done, refused (the planner's reason), stopped (stale joint states, emergency stop, timeout),
   rejected (a bad or duplicate keyframe; nothing moved).
+- EPISODE (std_msgs/String YAML, reliable): the episode runner's events: `started` (episode e,
+  step 0 asked), `step_ended` (step k ended: its motion finished, was refused, or timed out) and
+  `ended` (success, max_steps, or a new instruction), the last with the step tally.
+- STEP_JUDGEMENT (std_msgs/String YAML, reliable): a judge's verdict on a `step_ended`: did the
+  task succeed? xarm7_sim with a scene is the sim cell's judge (the task's success check); on a
+  real cell an operator's tool can be one. A runner with `judge_timeout_s` > 0 waits for it
+  before the next step, and a success ends the episode.
 - EMERGENCY_STOP (std_msgs/Bool, latched): true halts the executor and the stand-in at once and
   keeps them halted until false.
 
@@ -33,6 +40,8 @@ KEYFRAME = '/gnfactor/keyframe'
 KEYFRAME_POSE = '/gnfactor/keyframe_pose'          # geometry_msgs/PoseStamped, for RViz
 QMAP_MARKERS = '/gnfactor/qmap_markers'            # visualization_msgs/MarkerArray
 STEP_REQUEST = '/gnfactor/step_request'
+EPISODE = '/gnfactor/episode'
+STEP_JUDGEMENT = '/gnfactor/step_judgement'
 MOTION_STATUS = '/gnfactor/motion_status'
 EMERGENCY_STOP = '/gnfactor/emergency_stop'
 POINTS = '/gnfactor/front/points'                  # sensor_msgs/PointCloud2, base frame
@@ -47,6 +56,7 @@ KEYFRAME_FIELDS = ('x', 'y', 'z', 'qx', 'qy', 'qz', 'qw', 'gripper_open', 'ignor
                    'episode', 'step')
 MOTION_STATES = ('executing', 'done', 'refused', 'stopped', 'rejected')
 FINISHED_STATES = ('done', 'refused', 'stopped', 'rejected')
+EPISODE_EVENTS = ('started', 'step_ended', 'ended')
 
 
 def _yaml_mapping(text: str, what: str, keys: tuple[str, ...]) -> dict:
@@ -115,6 +125,62 @@ class MotionStatus:
         return cls(_int(data['episode'], 'motion status episode'),
                    _int(data['step'], 'motion status step'), str(data['state']),
                    str(data.get('reason', '')), str(data.get('message', '')))
+
+
+def _flow(data: dict) -> object:
+    return messages.string(yaml.safe_dump(data, default_flow_style=True, width=1000).strip())
+
+
+@dataclass(frozen=True)
+class EpisodeEvent:
+    """What the episode runner did: started e, ended step k of e, ended e (with its tally)."""
+
+    event: str                        # one of EPISODE_EVENTS
+    episode: int
+    step: int                         # started: 0; step_ended: k; ended: the last step
+    success: bool = False             # ended: the judge said so
+    reason: str = ''                  # ended: success, max_steps or new_instruction
+    tally: dict | None = None         # ended: suite.episodes.EpisodeTally as a dict
+
+    def __post_init__(self) -> None:
+        if self.event not in EPISODE_EVENTS:
+            raise ValueError(f'episode event={self.event!r}: expected one of {EPISODE_EVENTS}')
+
+    def to_msg(self) -> object:
+        data = {'event': self.event, 'episode': self.episode, 'step': self.step}
+        if self.event == 'ended':
+            data.update(success=self.success, reason=self.reason, tally=self.tally or {})
+        return _flow(data)
+
+    @classmethod
+    def from_msg(cls, msg: object) -> EpisodeEvent:
+        data = _yaml_mapping(msg.data, 'episode event', ('event', 'episode', 'step'))
+        tally = data.get('tally')
+        if tally is not None and not isinstance(tally, dict):
+            raise ValueError(f'episode event tally={tally!r}: expected a mapping')
+        return cls(str(data['event']), _int(data['episode'], 'episode event episode'),
+                   _int(data['step'], 'episode event step'), bool(data.get('success', False)),
+                   str(data.get('reason', '')), tally)
+
+
+@dataclass(frozen=True)
+class StepJudgement:
+    """A judge's verdict after step `step` of `episode`: has the task succeeded?"""
+
+    episode: int
+    step: int
+    success: bool
+
+    def to_msg(self) -> object:
+        return _flow({'episode': self.episode, 'step': self.step, 'success': self.success})
+
+    @classmethod
+    def from_msg(cls, msg: object) -> StepJudgement:
+        data = _yaml_mapping(msg.data, 'step judgement', ('episode', 'step', 'success'))
+        if not isinstance(data['success'], bool):
+            raise ValueError(f"step judgement success={data['success']!r}: expected true/false")
+        return cls(_int(data['episode'], 'step judgement episode'),
+                   _int(data['step'], 'step judgement step'), data['success'])
 
 
 @dataclass(frozen=True)

@@ -1,15 +1,15 @@
 """linear_motion_executor: keyframe -> straight-line JointTrajectory + gripper, monitored to done.
 
 Thin over gnfactor_ros.suite.executor (MotionExecutor: the state machine and every check) and,
-with request_steps, the episodes of a real cell with suite.episodes.CellEpisodes.
-Subscribes /gnfactor/keyframe, /xarm/joint_states, /xarm/gripper_states, the emergency stop
-(and /instruction with request_steps); publishes the trajectory controller's JointTrajectory
-(stamped with its start, trajectory_lead_s ahead; a stop is the JTC's hold, one point at the
-latest joint state, time_from_start 0, stamp 0: dated by its DDS source timestamp),
-/xarm/gripper_command (Float64 drive target), the latched
-/gnfactor/motion_status (and /gnfactor/step_request with request_steps). Joint states,
-gripper states (and the instruction) that do not come (no arm driver) are named in a throttled
-log line.
+with request_steps, the episodes (suite.episodes.EpisodeRunner: the one runner of the sim and the
+real profile). Subscribes /gnfactor/keyframe, /xarm/joint_states, /xarm/gripper_states, the
+emergency stop (and /instruction, /gnfactor/step_judgement with request_steps). Publishes the
+trajectory controller's JointTrajectory (stamped with its start, trajectory_lead_s ahead; a stop
+is the JTC's hold, one point at the latest joint state, time_from_start 0, stamp 0: dated by its
+DDS source timestamp), /xarm/gripper_command (Float64 drive target), the latched
+/gnfactor/motion_status (and /gnfactor/step_request, /gnfactor/episode with request_steps).
+Joint states, gripper states (and the instruction, a policy listening for step requests) that do
+not come (no arm driver) are named in a throttled log line.
 """
 
 from __future__ import annotations
@@ -24,11 +24,12 @@ from gnfactor_ros.motion.config import load_motion_config
 from gnfactor_ros.motion.planner import LinearMotionPlanner
 from gnfactor_ros.ros import qos
 from gnfactor_ros.ros.node import run_node, StartupError, SuiteNode
-from gnfactor_ros.suite.episodes import CellEpisodes
+from gnfactor_ros.suite.episodes import EpisodeRunner
 from gnfactor_ros.suite.executor import (ExecutorConfig, MotionExecutor, Outputs,
                                          outside_arm_workspace)
-from gnfactor_ros.data.protocol import (GRIPPER_COMMAND, KEYFRAME, KeyframeCommand,
-                                        MOTION_STATUS, STEP_REQUEST, StepRequest, TRAJECTORY)
+from gnfactor_ros.data.protocol import (EPISODE, EpisodeEvent, GRIPPER_COMMAND, KEYFRAME,
+                                        KeyframeCommand, MOTION_STATUS, STEP_JUDGEMENT,
+                                        STEP_REQUEST, StepJudgement, StepRequest, TRAJECTORY)
 from gnfactor_ros.suite.waiting import Expected, InputWatch
 
 
@@ -61,6 +62,8 @@ class LinearMotionExecutorNode(SuiteNode):
         if c.request_steps:
             expected['instruction'] = Expected(f'an instruction on {topics.INSTRUCTION} to '
                                                'start an episode', latched=True)
+            expected['policy'] = Expected(f'a policy subscribed to {STEP_REQUEST}',
+                                          latched=True)
         self.waiting = InputWatch(expected, self._now())
         self.raw_subscription(topics.JOINT_STATES, messages.JOINT_STATE, qos.STATE,
                               self._on_joint_state, sent_ns=True)
@@ -70,8 +73,13 @@ class LinearMotionExecutorNode(SuiteNode):
         self.emergency_stop_subscription(self._on_estop)
         self.episodes = None
         if c.request_steps:
-            self.episodes = CellEpisodes(max_steps=c.max_steps, step_timeout_s=c.step_timeout_s)
-            self._request = self.raw_publisher(STEP_REQUEST, messages.STRING, qos.LATCHED)
+            self.episodes = EpisodeRunner(max_steps=c.max_steps, step_timeout_s=c.step_timeout_s,
+                                          judge_timeout_s=c.judge_timeout_s)
+            self._out = {STEP_REQUEST: self.raw_publisher(STEP_REQUEST, messages.STRING,
+                                                          qos.LATCHED),
+                         EPISODE: self.raw_publisher(EPISODE, messages.STRING, qos.STATUS)}
+            self.raw_subscription(STEP_JUDGEMENT, messages.STRING, qos.STATUS,
+                                  self._on_judgement)
             self.raw_subscription(topics.INSTRUCTION, messages.STRING, qos.LATCHED,
                                   self._on_instruction)
         self.create_timer(1.0 / c.monitor_hz, lambda: self.guarded(self._tick, where='monitor'))
@@ -130,6 +138,10 @@ class LinearMotionExecutorNode(SuiteNode):
         self.health.fault = self.logic.fault(self._now())
         self.say_waiting(self.waiting, self._now())
         if self.episodes is not None:
+            if not self.episodes.policy_listening \
+                    and self._out[STEP_REQUEST].publisher.get_subscription_count() > 0:
+                self.waiting.seen('policy', self._now())
+                self._ask(self.episodes.on_policy_listening(self.now_ns()))
             self._ask(self.episodes.tick(self.now_ns()))
 
     def _apply(self, out: Outputs) -> None:
@@ -154,10 +166,23 @@ class LinearMotionExecutorNode(SuiteNode):
         if out.rejection is not None:
             self.reject(out.rejection.cause, str(out.rejection))
 
-    def _ask(self, request: StepRequest | None) -> None:
-        if request is not None:
-            self._request(request.to_msg())
-            self.get_logger().info(f'requesting episode {request.episode} step {request.step}')
+    def _on_judgement(self, msg: object) -> None:
+        self._ask(self.episodes.on_judgement(StepJudgement.from_msg(msg), self.now_ns()))
+
+    def _ask(self, out: list[tuple[str, object]]) -> None:
+        """Publish the runner's step requests and episode events, and say them."""
+        for topic, msg in out:
+            self._out[topic](msg)
+            if topic == STEP_REQUEST:
+                request = StepRequest.from_msg(msg)
+                self.get_logger().info(f'requesting episode {request.episode} step '
+                                       f'{request.step}')
+                continue
+            event = EpisodeEvent.from_msg(msg)
+            if event.event == 'ended':
+                self.health.count(f'episodes.{event.reason}')
+                self.get_logger().info(f'episode {event.episode} ended: {event.reason} after '
+                                       f'{event.tally["steps"]} steps {event.tally["outcomes"]}')
 
 
 def main(args: list[str] | None = None) -> int:

@@ -1,13 +1,16 @@
 """xarm7_sim: the simulated xArm7 (kinematic stand-in) or, with a scene, the whole simulated cell.
 
 Thin over gnfactor_ros.sim.live (StandInArm, LiveCell) and gnfactor_ros.suite.episodes
-(SceneEpisodes). Subscribes the trajectory controller's topic, /xarm/gripper_command and the
+(SimEpisodes). Subscribes the trajectory controller's topic, /xarm/gripper_command and the
 emergency stop; publishes /xarm/joint_states, /xarm/gripper_states, /xarm/tcp_pose (100 Hz).
 With scene 'cell' it also publishes the cameras, /instruction, /calibration,
-/sim/object_descriptions and /sim/episode (msgs_doc/topics.md), runs the episodes through
-/gnfactor/step_request and /gnfactor/motion_status, writes results_path and exits 0 at the
-end. The first episode starts once every topic of wait_for_subscribers has a subscriber
-(readiness by signal), then start_delay_s.
+/sim/object_descriptions and /sim/episode (msgs_doc/topics.md) and is the episodes' world and
+judge: it resets the cell for each planned episode (its /instruction starts the episode runner's,
+the executor's `request_steps`, the same runner a real cell uses), answers the runner's
+`step_ended` events on /gnfactor/episode with the task's success check on
+/gnfactor/step_judgement, records each `ended` one, writes results_path and exits 0 at the end.
+The first episode starts once every topic of wait_for_subscribers has a subscriber (readiness
+by signal), then start_delay_s.
 Stamps are the node clock (scene: the episode's start on the node clock + sim time).
 A trajectory runs from its header stamp, and one that is stale, superseded by a stop, too far
 ahead, or beyond the joint limits is refused with its cause (sim/live.py, motion/standin.py).
@@ -32,10 +35,10 @@ from gnfactor_ros.ros.node import run_node, StartupError, SuiteNode
 from gnfactor_ros.sim import recorder
 from gnfactor_ros.sim.config import load_sim_config
 from gnfactor_ros.sim.live import LiveCell, MAX_ADVANCE_S, StandInArm, XArm7SimConfig
-from gnfactor_ros.suite.episodes import episode_plan, SceneEpisodes
+from gnfactor_ros.suite.episodes import episode_plan, SimEpisodes
 from gnfactor_ros.suite.waiting import SubscriberWait
-from gnfactor_ros.data.protocol import (GRIPPER_COMMAND, MOTION_STATUS, MotionStatus,
-                                        STEP_REQUEST, TRAJECTORY)
+from gnfactor_ros.data.protocol import (EPISODE, EpisodeEvent, GRIPPER_COMMAND, STEP_JUDGEMENT,
+                                        TRAJECTORY)
 from gnfactor_ros.core.rejection import Rejected
 
 
@@ -64,14 +67,16 @@ class XArm7SimNode(SuiteNode):
             period = 1.0 / c.state_hz
         self._out = {s.name: self.raw_publisher(s.name, s.msgtype, qos.from_bag(s.qos))
                      for s in specs}
-        self._out[STEP_REQUEST] = self.raw_publisher(STEP_REQUEST, messages.STRING, qos.LATCHED)
+        if self.runner is not None:
+            self._out[STEP_JUDGEMENT] = self.raw_publisher(STEP_JUDGEMENT, messages.STRING,
+                                                           qos.STATUS)
         self.raw_subscription(TRAJECTORY, tm.JOINT_TRAJECTORY, qos.STATE, self._on_trajectory,
                               sent_ns=True)
         self.raw_subscription(GRIPPER_COMMAND, tm.FLOAT64, qos.STATE, self._on_gripper)
         # Any publisher QoS, the latched one from before start-up too (ros.qos).
         self.emergency_stop_subscription(self._on_estop)
         if self.runner is not None:
-            self.raw_subscription(MOTION_STATUS, messages.STRING, qos.STATUS, self._on_status)
+            self.raw_subscription(EPISODE, messages.STRING, qos.STATUS, self._on_episode)
         unknown = [t for t in c.wait_for_subscribers if t not in self._out]
         if unknown:
             raise StartupError(f'wait_for_subscribers {unknown}: not among the topics this '
@@ -88,7 +93,7 @@ class XArm7SimNode(SuiteNode):
             if self.runner else 'kinematic stand-in at home, states at '
             f'{c.state_hz:g} Hz')
 
-    def _scene(self, motion: object, sim: object) -> SceneEpisodes:
+    def _scene(self, motion: object, sim: object) -> SimEpisodes:
         from gnfactor_ros.sim.cell import SimCell
         from gnfactor_ros.sim.tasks import task_class, VARIANTS
         c = self.config
@@ -105,7 +110,7 @@ class XArm7SimNode(SuiteNode):
                         max_lag_s=c.max_lag_s, max_camera_lag_s=c.max_camera_lag_s,
                         max_advance_s=MAX_ADVANCE_S, trajectory_stale_s=c.trajectory_stale_s,
                         max_start_ahead_s=c.max_start_ahead_s)
-        return SceneEpisodes(live, plan, max_steps=c.max_steps, step_timeout_s=c.step_timeout_s)
+        return SimEpisodes(live, plan)
 
     def _publish(self, items: list[tuple[str, object]]) -> None:
         for topic, msg in items:
@@ -149,7 +154,8 @@ class XArm7SimNode(SuiteNode):
             record = self.runner.records[-1]
             self.get_logger().info(f'episode {index} {record["task"]} v{record["variation"]} '
                                    f'seed {record["seed"]}: success {record["success"]} in '
-                                   f'{record["steps"]} steps ({record["outcomes"]})')
+                                   f'{record["steps"]} steps, {record["end"]} '
+                                   f'({record["outcomes"]})')
             self.health.count('episodes')
             if not self.runner.done:
                 self._log_episode()
@@ -209,11 +215,11 @@ class XArm7SimNode(SuiteNode):
         self.get_logger().warning(f'emergency stop {"ACTIVE: halted" if msg.data else "released"}'
                                   f' at {now} ns')
 
-    def _on_status(self, msg: object) -> None:
+    def _on_episode(self, msg: object) -> None:
         if not self._running or self.runner.done:
             return
         index = self.runner.index
-        self._publish(self.runner.on_status(MotionStatus.from_msg(msg), self.now_ns()))
+        self._publish(self.runner.on_event(EpisodeEvent.from_msg(msg), self.now_ns()))
         self._after(index)
 
 

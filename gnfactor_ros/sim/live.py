@@ -69,7 +69,7 @@ class XArm7SimConfig:
     """Parameters of xarm7_sim (defaults: config/xarm7_sim.yaml)."""
 
     scene: str = param("'' = the kinematic stand-in only; 'cell' = the simulated cell live, "
-                       'which also runs the episodes')
+                       "the episodes' world and judge (the executor's request_steps runs them)")
     motion_config: str = param('motion config (limits, gripper) under config/ or a YAML path')
     state_hz: float = param('stand-in: joint/gripper/TCP state rate (the cell: config/sim.yaml)')
     tasks: tuple[str, ...] = param('cell: the tasks to run, in order')
@@ -78,8 +78,6 @@ class XArm7SimConfig:
     episodes_per_task: int = param('cell: episodes of each task')
     seed: int = param('cell: episode i of a task uses seed + i')
     variant: str = param('cell: scene variant (train or a test variant)')
-    max_steps: int = param('cell: steps per episode before it is scored')
-    step_timeout_s: float = param('cell: a step request unanswered this long counts as failed')
     cameras: bool = param('cell: publish front RGB-D and left/right RGB at the camera rate')
     orbit: bool = param('cell: publish the orbit views at rest frames')
     segmentation: bool = param('cell: publish segmentation images at rest frames')
@@ -98,14 +96,14 @@ class XArm7SimConfig:
                                  'subscribers of wait_for_subscribers are there)')
     wait_for_subscribers: tuple[str, ...] = param(
         'cell: topics this node publishes that must each have a subscriber before the first '
-        'episode (the policy subscribes its step requests once its model is loaded)')
+        'episode (the executor runs the episodes once a policy listens)')
     ready_timeout_s: float = param('cell: start anyway after waiting this long for those '
                                    'subscribers, naming the missing ones (0 = wait for ever)')
 
     def __post_init__(self) -> None:
         if self.scene not in SCENES:
             raise ValueError(f'scene={self.scene!r}: expected one of {list(SCENES)}')
-        for name in ('state_hz', 'step_timeout_s', 'max_lag_s', 'max_camera_lag_s',
+        for name in ('state_hz', 'max_lag_s', 'max_camera_lag_s',
                      'trajectory_stale_s', 'max_start_ahead_s'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -113,10 +111,9 @@ class XArm7SimConfig:
         if not (math.isfinite(self.ready_timeout_s) and self.ready_timeout_s >= 0):
             raise ValueError(f'ready_timeout_s={self.ready_timeout_s}: expected a finite '
                              'number >= 0')
-        if self.max_steps < 1 or self.episodes_per_task < 1 or self.start_delay_s < 0:
-            raise ValueError(f'max_steps={self.max_steps}, episodes_per_task='
-                             f'{self.episodes_per_task}, start_delay_s={self.start_delay_s}: '
-                             'expected >= 1, >= 1, >= 0')
+        if self.episodes_per_task < 1 or self.start_delay_s < 0:
+            raise ValueError(f'episodes_per_task={self.episodes_per_task}, start_delay_s='
+                             f'{self.start_delay_s}: expected >= 1, >= 0')
         if self.scene and not self.tasks:
             raise ValueError("tasks=[]: scene 'cell' needs at least one task")
 

@@ -67,10 +67,13 @@ class ExecutorConfig:
                                      'window')
     gripper_timeout_s: float = param('a gripper move not settled this long after the command '
                                      'is stopped (gripper_timeout)')
-    request_steps: bool = param('also run episodes on a real cell: publish step requests '
-                                '(suite/episodes.py CellEpisodes)')
+    request_steps: bool = param('also run the episodes (sim and real cell alike): publish step '
+                                'requests and episode events (suite/episodes.py EpisodeRunner)')
     max_steps: int = param('request_steps: steps per episode')
     step_timeout_s: float = param('request_steps: a step request unanswered this long fails')
+    judge_timeout_s: float = param('request_steps: after each step wait this long for a '
+                                   'verdict on /gnfactor/step_judgement (success ends the '
+                                   'episode); 0 = no judge')
 
     def __post_init__(self) -> None:
         for name in ('stale_after_s', 'monitor_hz', 'arrival_timeout_s', 'goal_tolerance_rad',
@@ -80,6 +83,9 @@ class ExecutorConfig:
                 raise ValueError(f'{name}={getattr(self, name)}: expected > 0')
         if self.max_steps < 1:
             raise ValueError(f'max_steps={self.max_steps}: expected >= 1')
+        if not (math.isfinite(self.judge_timeout_s) and self.judge_timeout_s >= 0):
+            raise ValueError(f'judge_timeout_s={self.judge_timeout_s}: expected a finite '
+                             'number >= 0')
         lead = self.trajectory_lead_s
         if not (math.isfinite(lead) and 0 <= lead < self.stale_after_s):
             # A start further ahead than the stale window could outlive a stop decision.

@@ -10,7 +10,8 @@ restamp offset, which maps the demo's stamps onto the played ones. Bad bags (Bad
 out here as bag_play leaves them out, and listed in the summary; a status is matched to its
 demo by the bag's path, so the two need not agree on which bags were good.
 
-Closed loop (sim): the simulated cell runs the episodes; the monitor collects /sim/episode.
+Closed loop (sim): the executor runs the episodes and the simulated cell judges them; the monitor
+collects /sim/episode.
 Both: the latest /diagnostics of every node (rejections, drops, per-stage latency) and the
 end-to-end latency of every keyframe (receive time - stamp of the camera frame it came from).
 """
