@@ -2,8 +2,12 @@
 
 Three generated tabletop frames go through deprojection and the voxelizer; each gets its own
 keyframe target and rays through its own pixels (RGB targets) with fixed random teacher
-features. With LAMB the four heads must all become correct and the RGB loss must fall. This is
-a capacity/wiring check, so the learning rate is 10x the paper's to keep it to about a minute.
+features. With LAMB (the paper config's optimizer) the action loss must come close to its floor
+and the RGB loss must fall within 30 steps. This is a wiring check of the LAMB path through the
+whole graph, so the learning rate is 10x the paper's; the cpu config's own optimizer fitting a
+real set to >= 95% is test_training_fit's. Measured here (seed 0, 1 run): at step 30 the
+action loss is 12% of its initial distance above the floor, the RGB loss 35% of its start, the
+gripper and collision heads exact; every head is exact by step 55.
 """
 
 import dataclasses
@@ -26,7 +30,7 @@ from gnfactor_ros.model.rays import sample_ray_batch
 pytestmark = pytest.mark.slow      # minutes on 2 cores
 
 NUM_SAMPLES = 3
-MAX_STEPS = 150
+STEPS = 30
 
 
 def _real_batch(config):
@@ -86,7 +90,7 @@ def _label_entropy(config, batch) -> float:
     return total
 
 
-def test_cpu_policy_overfits_a_handful_of_samples():
+def test_lamb_fits_a_handful_of_samples_through_the_whole_graph():
     config = load_config('cpu')
     torch.manual_seed(0)
     policy = GNFactorPolicy(config)
@@ -94,21 +98,16 @@ def test_cpu_policy_overfits_a_handful_of_samples():
     optimizer = build_optimizer(policy.parameters(),
                                 dataclasses.replace(config.optim, optimizer='lamb', lr=5e-3))
     history = []
-    for _ in range(MAX_STEPS):
+    for _ in range(STEPS):
         optimizer.zero_grad(set_to_none=True)
         loss, logs = policy(batch)
         loss.backward()
         optimizer.step()
         history.append(logs)
-        if all(logs[k] == 1.0 for k in ('acc_translation', 'acc_rotation', 'acc_gripper',
-                                        'acc_collision')):
-            break
     final = history[-1]
-    assert final['acc_translation'] == 1.0, final
-    assert final['acc_rotation'] == 1.0, final
     assert final['acc_gripper'] == 1.0 and final['acc_collision'] == 1.0, final
     # Measured above the loss's floor: Gaussian labels cannot be fitted below their entropy.
     floor = _label_entropy(config, batch)
     assert final['loss_action'] - floor < 0.25 * (history[0]['loss_action'] - floor), \
         (floor, history[0], final)
-    assert final['loss_rgb'] < 0.9 * history[0]['loss_rgb'], (history[0], final)
+    assert final['loss_rgb'] < 0.6 * history[0]['loss_rgb'], (history[0], final)

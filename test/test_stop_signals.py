@@ -19,6 +19,7 @@ READY = 'kinematic stand-in at home'          # xarm7_sim's start-up line (no sc
 
 
 def test_the_first_signal_only_asks_and_the_second_interrupts():
+    before = signal.getsignal(signal.SIGINT)
     stop = StopSignals()
     stop.install()
     try:
@@ -29,7 +30,7 @@ def test_the_first_signal_only_asks_and_the_second_interrupts():
         assert stop.received == ['SIGINT', 'SIGTERM']
     finally:
         stop.restore()
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before                  # restored as found
 
 
 def test_ignore_survives_a_pending_second_signal():

@@ -250,4 +250,5 @@ def run_node(factory: Callable[[], SuiteNode], args: list[str] | None = None) ->
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        stop.restore()           # a node run in-process (tests) leaves the handlers it found
     return code
