@@ -51,3 +51,26 @@ def test_bad_shapes_are_named():
         volume_readout(torch.zeros(2, 3, 4, 5), None, 0.01)
     with pytest.raises(ValueError, match=r'target_index shape \(2, 2\)'):
         volume_readout(torch.zeros(2, 3, 4, 5, 6), torch.zeros(2, 2, dtype=torch.long), 0.01)
+
+
+@pytest.mark.parametrize('local', [False, True])
+@pytest.mark.parametrize('shape', [(2, 5, 6, 7, 8), (1, 4, 20, 20, 20)])
+def test_the_streamed_inference_path_equals_the_stored_one(shape, local, monkeypatch):
+    # Inference (no autograd) never stores the probabilities; chunks smaller than the volume
+    # (3 per 8000 voxels here) must give the stored path's values, and the volume stays as it
+    # was (the chunks are copies).
+    from gnfactor_ros.model import volume_pool
+    monkeypatch.setattr(volume_pool, 'STREAM_CHUNK', 3000)
+    torch.manual_seed(2)
+    volume = torch.randn(*shape) * 0.05
+    before = volume.clone()
+    target = torch.stack([torch.randint(0, n, (shape[0],)) for n in shape[2:]], dim=1) \
+        if local else None
+    stored = volume_readout(volume.clone().requires_grad_(), target,
+                            SPATIAL_SOFTMAX_TEMPERATURE).detach()
+    with torch.no_grad():
+        streamed = volume_readout(volume, target, SPATIAL_SOFTMAX_TEMPERATURE)
+    torch.testing.assert_close(streamed, stored, rtol=1e-5, atol=1e-6)
+    assert torch.equal(volume, before)
+    torch.testing.assert_close(streamed, reference_readout(volume.double(), target).float(),
+                               rtol=1e-5, atol=1e-6)

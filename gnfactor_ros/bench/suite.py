@@ -148,7 +148,27 @@ def bench_policy(settings: BenchSettings) -> list[Row]:
                         f'{bf16_gflops:.1f} GFLOP/s = {bf16_gflops / bf16_matmul_gflops:.0%} of '
                         f'the bf16 matmul ({bf16_matmul_gflops:.0f} GFLOP/s); ratio = speed-up; '
                         'agreement: bench precision'))
+        rows.append(_inference_readout_row(config, settings))
     return rows
+
+
+def _inference_readout_row(config: GNFactorConfig, settings: BenchSettings) -> Row:
+    """The heads' read-out at inference (batch 1, no grad): streamed in cache-sized chunks vs
+    the stored-probabilities path (the previous inference path, still the training one)."""
+    from gnfactor_ros.model.heads import SPATIAL_SOFTMAX_TEMPERATURE
+    from gnfactor_ros.model.volume_pool import _VolumeReadout, volume_readout
+    n = config.scene.voxel_size
+    channels = config.encoder.out_channels + config.perceiver.out_channels
+    volume = torch.randn(1, channels, n, n, n, device=settings.device) * 0.05
+    target = torch.randint(0, n, (1, 3), device=settings.device)
+    with torch.no_grad():
+        streamed, stored = measure_interleaved(
+            lambda: volume_readout(volume, target, SPATIAL_SOFTMAX_TEMPERATURE),
+            lambda: _VolumeReadout.apply(volume, target, SPATIAL_SOFTMAX_TEMPERATURE),
+            repeats=settings.slow_repeats if config.name == 'paper' else settings.repeats)
+    return Row('policy forward', f'{config.name} heads read-out (batch 1, {channels} x {n}^3, '
+               'no grad)', streamed, 'stored probabilities (previous), interleaved', stored,
+               'same values to float32 summation order (test_volume_pool)')
 
 
 def bench_training_step(settings: BenchSettings) -> list[Row]:

@@ -12,6 +12,13 @@ probabilities and the max's argmax, and the backward writes ONE gradient volume 
 with p the softmax, E its expected coordinates, c the voxel coordinates and T the temperature.
 Same values as heads.spatial_softmax_3d and torch.amax (a tie in the max sends its gradient to
 one of the tied voxels, torch.amax splits it; both are subgradients).
+
+Without autograd (inference), the softmax probabilities are never stored: `_streamed_readout`
+walks the voxels in cache-sized chunks, exp(u - max) / T of a chunk feeds its sums and its
+coordinate moments while it is in cache, and E = moments / sums. The same value up to float32
+summation order (test_volume_pool). Why: at the paper's 256 x 100^3 the stored path writes and
+re-reads a 1 GB probability volume several times (the softmax, its division by T, the matmul);
+it was 40% of the paper forward (profile on this machine, issue 15).
 """
 
 from __future__ import annotations
@@ -70,6 +77,40 @@ class _VolumeReadout(torch.autograd.Function):
         return grad.reshape(ctx.volume_shape).to(ctx.volume_dtype), None, None
 
 
+STREAM_CHUNK = 8192          # voxels per chunk: C x 8192 x 4 B = 8 MB at C = 256 (in L3)
+
+
+def _streamed_readout(volume: torch.Tensor, target_index: torch.Tensor | None,
+                      temperature: float) -> torch.Tensor:
+    """The forward of _VolumeReadout without storing the probabilities (no autograd).
+
+    Three ops a chunk (few: on a loaded 2-core machine every parallel op waits for its second
+    thread): (u / T - max / T), exp in place, and one GEMM against [c, 1] that accumulates the
+    coordinate moments and the sums together.
+    """
+    b, c, nx, ny, nz = volume.shape
+    flat = volume.reshape(b * c, -1)                                   # (B C, N)
+    peak = flat.amax(dim=1).float()                                    # (B C,)
+    coords = voxel_coordinates((nx, ny, nz), volume.device)            # (N, 3)
+    coords_one = torch.cat([coords, torch.ones_like(coords[:, :1])], dim=1)   # (N, 4)
+    shift = (peak / temperature).neg_().unsqueeze(1)                   # (B C, 1)
+    moments = torch.zeros((b * c, 4), dtype=torch.float32, device=volume.device)
+    for start in range(0, flat.shape[1], STREAM_CHUNK):
+        # A new (B C, n) tensor: u / T - max / T (out of place, the volume stays as it is).
+        chunk = torch.add(shift, flat[:, start:start + STREAM_CHUNK].float(),
+                          alpha=1.0 / temperature)
+        moments.addmm_(chunk.exp_(), coords_one[start:start + STREAM_CHUNK])  # (B C, 4)
+    expected = (moments[:, :3] / moments[:, 3:]).reshape(b, c, 3)      # (B, C, 3)
+    peak = peak.reshape(b, c)
+    parts = [peak, expected.reshape(b, 3 * c)]
+    if target_index is not None:
+        x, y, z = target_index.long().unbind(dim=1)                    # (B,) each
+        flat_target = (x * ny + y) * nz + z                            # (B,)
+        index = flat_target.view(b, 1, 1).expand(b, c, 1)              # (B, C, 1)
+        parts.append(volume.reshape(b, c, -1).gather(2, index).squeeze(2).float())  # (B, C)
+    return torch.cat(parts, dim=1)
+
+
 def volume_readout(volume: torch.Tensor, target_index: torch.Tensor | None,
                    temperature: float) -> torch.Tensor:
     """[max (B, C), spatial softmax (B, 3 C) as [c0 x, c0 y, c0 z, ...], u at target (B, C)].
@@ -83,4 +124,6 @@ def volume_readout(volume: torch.Tensor, target_index: torch.Tensor | None,
     if target_index is not None and target_index.shape != (volume.shape[0], 3):
         raise ValueError(f'target_index shape {tuple(target_index.shape)}: expected '
                          f'({volume.shape[0]}, 3)')
+    if not (torch.is_grad_enabled() and volume.requires_grad):
+        return _streamed_readout(volume, target_index, float(temperature))
     return _VolumeReadout.apply(volume, target_index, float(temperature))
