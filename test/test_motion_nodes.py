@@ -91,11 +91,15 @@ class Rig:
                 for m in self.probe.messages(topics.JOINT_STATES)]
 
     def still_for(self, seconds):
-        """The arm's joint states do not change over the next `seconds`."""
-        time.sleep(0.05)
-        before = self.joints()[-1][1]
+        """The arm's joint states stamped within the next `seconds` are all the same (and
+        there are some). By stamp, not by count: a loaded machine publishes fewer than 100 a
+        second, and a count-sized window then reached back to states before a stall (DDS run
+        4 of 5 beside two CPU burners)."""
+        time.sleep(0.05)                  # what is in flight now is not "the next seconds"
+        start = self.probe.now_ns()
         time.sleep(seconds)
-        return all(np.array_equal(q, before) for _, q in self.joints()[-int(seconds * 90):])
+        window = [q for t, q in self.joints() if t >= start]
+        return len(window) >= 5 and all(np.array_equal(q, window[0]) for q in window)
 
     def diagnostics(self, node):
         """The latest key/values `node` reported on /diagnostics, None before its first."""
