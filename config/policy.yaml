@@ -7,7 +7,8 @@ policy:
     precision: fp32             # fp32 | bf16 (encoder UNet in bf16; bench/RESULTS.md)
     trigger: step_request       # step_request | every_frame
     top_k: 20
-    torch_threads: 0            # 0 = torch default
+    torch_threads: 0            # 0 = torch default; with other work on the cores, 1 can be the
+                                # faster (cpu forward 0.18 vs 0.61 s at 2 on a loaded 2-core VM)
     language_model: ''          # '' = the backend's default (MiniLM for cpu, CLIP for paper)
     seed: 0
     process_period_s: 0.01
