@@ -155,6 +155,10 @@ class HeadsConfig:
     # a fuse, Q_trans is a linear sum of the two).
     fuse_kernel_size: int = 3
     action_features: str = 'global'  # 'global' (paper) | 'local' (module docstring)
+    # True: the instruction scales and shifts every channel of the heads' volume (FiLM from the
+    # masked mean of the language tokens) before Q_trans and the read-out. False (paper): the
+    # language reaches Q_trans only through v_PT, linearly and at the Perceiver's patch scale.
+    language_film: bool = False
 
     def __post_init__(self) -> None:
         _require(self.action_features in ('global', 'local'),

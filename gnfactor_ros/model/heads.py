@@ -61,7 +61,10 @@ class OneChannelConv3d(nn.Conv3d):
         """(B, C, X, Y, Z) -> (B, 1, X, Y, Z)."""
         b, c, nx, ny, nz = x.shape
         taps = self.weight.reshape(c, 27).t()                        # (27, C), (dx, dy, dz) order
-        y = torch.matmul(taps, x.reshape(b, c, -1))                   # (B, 27, X Y Z)
+        # bmm, not matmul: matmul folds (27, C) @ (B, C, N) into one (B N, C) GEMM whose input
+        # gradient comes back transposed, and adding that to the read-out's contiguous gradient
+        # of the same volume cost 73 ms of a 470 ms training step at 40^3 (strided add).
+        y = torch.bmm(taps.expand(b, 27, c), x.reshape(b, c, -1))     # (B, 27, X Y Z)
         out = _ShiftedTapSum.apply(y.reshape(b, 27, nx, ny, nz))      # (B, X, Y, Z)
         return (out + self.bias.view(1, 1, 1, 1)).unsqueeze(1)
 
@@ -126,6 +129,42 @@ def spatial_softmax_3d(features: torch.Tensor,
     ey = expect(probs.sum(dim=(2, 4)))
     ez = expect(probs.sum(dim=(2, 3)))
     return torch.stack([ex, ey, ez], dim=-1).reshape(b, 3 * c)     # (B, 3 C)
+
+
+def masked_token_mean(tokens: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+    """Mean of (B, L, D) tokens over the real ones (mask (B, L) bool, None = all): (B, D)."""
+    if mask is None:
+        return tokens.mean(dim=1)
+    weights = mask.to(tokens.dtype).unsqueeze(-1)                    # (B, L, 1)
+    return (tokens * weights).sum(dim=1) / weights.sum(dim=1).clamp_min(1.0)
+
+
+class LanguageFiLM(nn.Module):
+    """u -> u * (1 + gamma(l)) + beta(l) per channel, l the instruction's mean token (B, D).
+
+    Why: without it the instruction reaches Q_trans only through v_PT, a linear term at the
+    Perceiver's patch scale (8 cm in the cpu config). At 10000 steps the PerAct baseline still
+    sent 38% of its OWN training demos' first keyframes > 3 cm off (top drawer -> middle, left
+    tap -> right), while later keyframes, which can follow the gripper, were 0-5%: the first
+    keyframe is where the instruction alone decides. A multiplicative gate lets "red" or "top"
+    select the volume's channels. Zero-initialized: training starts from the unconditioned heads.
+    """
+
+    def __init__(self, language_dim: int, channels: int) -> None:
+        super().__init__()
+        self.channels = channels
+        self.project = nn.Linear(language_dim, 2 * channels)
+        nn.init.zeros_(self.project.weight)
+        nn.init.zeros_(self.project.bias)
+
+    def forward(self, volume: torch.Tensor, lang_tokens: torch.Tensor,
+                lang_mask: torch.Tensor | None) -> torch.Tensor:
+        """volume (B, C, X, Y, Z), lang_tokens (B, L, D), lang_mask (B, L) -> (B, C, X, Y, Z)."""
+        _check_volume('LanguageFiLM volume', volume, 5)
+        pooled = masked_token_mean(lang_tokens.to(volume.dtype), lang_mask)  # (B, D)
+        gamma, beta = self.project(pooled).chunk(2, dim=1)                   # (B, C) each
+        return torch.addcmul(beta[:, :, None, None, None], volume,
+                             1.0 + gamma[:, :, None, None, None])
 
 
 @dataclass(frozen=True)

@@ -32,7 +32,8 @@ from gnfactor_ros.core.action_coding import ActionCoder, DiscreteAction
 from gnfactor_ros.model.batch import BatchKey, make_proprio, PolicyObservation
 from gnfactor_ros.model.config import GNFactorConfig
 from gnfactor_ros.model.field import NeuralFeatureField
-from gnfactor_ros.model.heads import QHeads, QOutput, top_voxels, translation_argmax
+from gnfactor_ros.model.heads import (LanguageFiLM, masked_token_mean, QHeads, QOutput, top_voxels,
+                                      translation_argmax)
 from gnfactor_ros.model.losses import action_accuracy, action_loss, reconstruction_loss
 from gnfactor_ros.model.perceiver import PerceiverIO
 from gnfactor_ros.model.rays import Rays
@@ -88,6 +89,8 @@ class GNFactorPolicy(nn.Module):
         self.heads = QHeads(config.heads,
                             in_channels=volume_channels + config.perceiver.out_channels,
                             proprio_dim=config.perceiver.proprio_dim)
+        self.language_film = (LanguageFiLM(config.perceiver.lang_dim, self.heads.in_channels)
+                              if config.heads.language_film else None)
         self.renderer: NeuralRenderer | None = None
         if config.use_neural_field:
             field = NeuralFeatureField(config.field, volume_channels=volume_channels)
@@ -148,8 +151,10 @@ class GNFactorPolicy(nn.Module):
             # fp32 from here: more bf16 flips near-ties (module docstring).
             volume = self.encoder.from_conv0(conv0.float())                # (B, C_v, N, N, N)
         v_pt = self.perceiver(volume, proprio, lang_tokens, lang_mask)     # (B, C_pt, N, N, N)
-        q = self.heads(torch.cat([volume, v_pt], dim=1), proprio,          # skip connection
-                       target_index=target_index, voxel_mask=self.keyframe_mask)
+        fused = torch.cat([volume, v_pt], dim=1)                           # skip connection
+        if self.language_film is not None:
+            fused = self.language_film(fused, lang_tokens, lang_mask)      # (B, C_v + C_pt, ...)
+        q = self.heads(fused, proprio, target_index=target_index, voxel_mask=self.keyframe_mask)
         return PolicyOutput(q=q, volume=volume)
 
     @torch.no_grad()
@@ -179,11 +184,7 @@ class GNFactorPolicy(nn.Module):
         """
         if self.config.field.language_dim == 0:
             return None
-        projected = self.perceiver.lang_proj(lang_tokens)                  # (B, L, D)
-        if lang_mask is None:
-            return projected.mean(dim=1)
-        weights = lang_mask.to(projected.dtype).unsqueeze(-1)              # (B, L, 1)
-        return (projected * weights).sum(dim=1) / weights.sum(dim=1).clamp_min(1.0)
+        return masked_token_mean(self.perceiver.lang_proj(lang_tokens), lang_mask)  # (B, D)
 
     def render(self, volume: torch.Tensor, batch: dict[str, torch.Tensor]) -> RenderPasses:
         """Render the batch's target rays from the volume (training only)."""
