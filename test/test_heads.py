@@ -140,6 +140,9 @@ def test_one_channel_conv_equals_torch_conv3d_forward_and_backward():
     expected = torch.autograd.grad(reference.square().sum(), (x, conv.weight, conv.bias))
     for got, want in zip(grads, expected):
         assert torch.allclose(got, want, atol=1e-4)
+    # The input gradient comes back in x's own layout: a transposed one made the autograd sum
+    # with the read-out's gradient a strided add (73 ms of a 470 ms training step at 40^3).
+    assert grads[0].is_contiguous()
 
 
 def _local_heads(channels: int = 6) -> QHeads:
@@ -205,3 +208,54 @@ def test_pointwise_fuse_gates_the_volume_per_voxel():
     assert moved[1, 2, 3] and moved.sum() == 1
     with pytest.raises(ValueError, match='fuse_kernel_size=2'):
         HeadsConfig(fuse_kernel_size=2)
+
+
+def test_language_film_starts_as_identity_and_then_lets_the_instruction_gate_channels():
+    from gnfactor_ros.model.heads import LanguageFiLM, masked_token_mean
+    torch.manual_seed(0)
+    film = LanguageFiLM(language_dim=8, channels=6)
+    volume = torch.randn(2, 6, 3, 4, 5)
+    tokens = torch.randn(2, 5, 8)
+    mask = torch.tensor([[True, True, False, False, False], [True, True, True, True, False]])
+    assert torch.equal(film(volume, tokens, mask), volume)            # zero-initialized
+    pooled = masked_token_mean(tokens, mask)
+    assert torch.allclose(pooled[0], tokens[0, :2].mean(0))           # padding left out
+    assert torch.allclose(pooled[1], tokens[1, :4].mean(0))
+    torch.nn.init.normal_(film.project.weight)
+    out = film(volume, tokens, mask)
+    gamma, beta = film.project(pooled).chunk(2, dim=1)
+    assert torch.allclose(out, volume * (1 + gamma[:, :, None, None, None])
+                          + beta[:, :, None, None, None], atol=1e-5)
+    # A padded token's content does not reach the output.
+    changed = tokens.clone()
+    changed[0, 3] += 100.0
+    assert torch.allclose(film(volume, changed, mask)[0], out[0])
+    out.square().sum().backward()
+    assert film.project.weight.grad.abs().sum() > 0
+
+
+def test_the_policy_with_language_film_reads_the_instruction_in_the_heads():
+    import dataclasses
+    from gnfactor_ros.model.config import load_config
+    from gnfactor_ros.model.policy import GNFactorPolicy
+    cpu = load_config('cpu')
+    assert load_config('paper').heads.language_film is False           # the paper's heads
+    config = dataclasses.replace(cpu, use_neural_field=False, heads=dataclasses.replace(
+        cpu.heads, language_film=True))
+    torch.manual_seed(0)
+    policy = GNFactorPolicy(config).eval()
+    assert policy.language_film is not None
+    torch.nn.init.normal_(policy.language_film.project.weight, std=0.1)
+    n = config.scene.voxel_size
+    grid = torch.rand(1, config.scene.grid_channels, n, n, n)
+    proprio = torch.zeros(1, 4)
+    mask = torch.zeros(1, 77, dtype=torch.bool)
+    mask[:, :6] = True
+    a, b = torch.randn(1, 77, 384), torch.randn(1, 77, 384)
+    with torch.no_grad():
+        qa = policy.encode_and_act(grid, proprio, a, mask).q.translation
+        qb = policy.encode_and_act(grid, proprio, b, mask).q.translation
+        policy.language_film = None                                     # the heads without it
+        qa_plain = policy.encode_and_act(grid, proprio, a, mask).q.translation
+    assert not torch.allclose(qa, qa_plain)
+    assert not torch.allclose(qa, qb)
