@@ -22,8 +22,17 @@ _COUNTER = itertools.count()
 
 
 def private_domain_id() -> int:
-    """A domain id unlikely to be shared with a concurrently running test process."""
-    return 1 + (os.getpid() * 31 + next(_COUNTER) * 7) % 230
+    """A domain id unlikely to be shared with a concurrently running test process.
+
+    Under pytest-xdist (setup.cfg runs the suite on 2 workers) each worker draws from its own
+    slice of 1..230, so two workers' tests never share a domain; within a slice the pid and a
+    counter spread consecutive tests and other test runs.
+    """
+    worker = os.environ.get('PYTEST_XDIST_WORKER', 'gw0')
+    workers = max(1, int(os.environ.get('PYTEST_XDIST_WORKER_COUNT', '1')))
+    index = int(worker[2:]) if worker[2:].isdigit() else 0
+    size = 230 // workers
+    return 1 + (index % workers) * size + (os.getpid() * 31 + next(_COUNTER) * 7) % size
 
 
 def use_domain(domain_id: int, log_dir: Path) -> None:

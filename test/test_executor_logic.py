@@ -351,6 +351,21 @@ def test_a_silent_judge_counts_and_the_episode_goes_on():
     assert runner.sequencer.tally.outcomes == ['timeout']
 
 
+def test_abort_ends_the_running_episode_as_a_failure_and_nothing_after():
+    runner = EpisodeRunner(max_steps=5, step_timeout_s=5.0, judge_timeout_s=2.0)
+    assert runner.abort('forced_contact', 0) == []                     # none running
+    runner.on_joint_states(0), runner.on_policy_listening(0), runner.on_instruction(0)
+    runner.on_status(status(0, 0, 'done'), 1 * S)                      # being judged
+    (_, end), = _sent(runner.abort('forced_contact', 1 * S))
+    assert (end.event, end.success, end.reason, end.step) == ('ended', False, 'forced_contact', 0)
+    assert end.tally['steps'] == 1 and not runner.running
+    assert runner.on_judgement(StepJudgement(0, 0, True), 1 * S) == []  # too late: ignored
+    assert runner.tick(9 * S) == [] and runner.abort('again', 9 * S) == []
+    runner.on_instruction(10 * S)
+    with pytest.raises(ValueError, match="abort reason=''"):
+        runner.abort('', 10 * S)
+
+
 def test_episode_plan_cycles_or_fixes_variations():
     counts = {'push_button': 4, 'open_drawer': 3}
     cycle = episode_plan(('push_button', 'open_drawer'), (), 3, 5, 'train', counts)

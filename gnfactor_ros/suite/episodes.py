@@ -190,6 +190,15 @@ class EpisodeRunner:
         self._judging = None
         return self._next(judgement.success, now_ns)
 
+    def abort(self, reason: str, now_ns: int) -> Messages:
+        """End the running episode now as a failure, e.g. a collision stop (the in-process
+        evaluator's forced-contact rule); nothing while none runs."""
+        if not self.running:
+            return []
+        if not reason:
+            raise ValueError("abort reason='': expected why the episode ends")
+        return self._end(False, reason)
+
     def tick(self, now_ns: int) -> Messages:
         if self._judging is not None:
             if now_ns < self._judging[2]:

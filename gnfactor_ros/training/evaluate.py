@@ -2,8 +2,9 @@
 
 A policy under evaluation implements EvalPolicy: reset(instruction) once per episode, then
 act(observation, step) once per keyframe step (None = do nothing this step). The loop resets the
-cell, asks for up to max_steps keyframes, executes each (a refused plan is a wasted step) and
-stops as soon as the task's success check holds.
+cell and runs the episode with the executor's own EpisodeRunner (suite/episodes.py, the runner
+of the sim and real profiles): up to max_steps keyframes, each executed (a refused plan is a
+wasted step), the task's success check as the judge after every step.
 
 Episode seeds: 100_000 + 1_000 * seed + episode. The shipped demo bags use layout seeds 0..2
 and `gnfactor sim record` counts up from --first-seed (0), so evaluation layouts never repeat a
@@ -14,6 +15,7 @@ through a given list (e.g. the variations the training bags cover, demo_variatio
 
 from __future__ import annotations
 
+import collections
 import logging
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,9 +28,12 @@ from tqdm import tqdm
 from gnfactor_ros.core.action_coding import ActionCoder, ContinuousAction
 from gnfactor_ros.core.camera import depth_from_millimetres
 from gnfactor_ros.core.rejection import Rejected
+from gnfactor_ros.data.protocol import (EPISODE, EpisodeEvent, MotionStatus, STEP_REQUEST,
+                                        StepJudgement, StepRequest)
 from gnfactor_ros.model.policy import GNFactorPolicy
 from gnfactor_ros.sim.cell import Observation, SimCell
 from gnfactor_ros.sim.tasks import task_class
+from gnfactor_ros.suite.episodes import EpisodeRunner
 from gnfactor_ros.suite.keyframe_pipeline import KeyframePipeline, KeyframeQuery, language_encoder
 from gnfactor_ros.training.eval_report import EpisodeRecord, EvalResults, FORCED_CONTACT_M
 
@@ -148,37 +153,59 @@ class EpisodeOutcome:
 
 def run_episode(cell: SimCell, policy: EvalPolicy, task: str, variation: int, seed: int,
                 variant: str, max_steps: int) -> EpisodeOutcome:
-    """Reset, then one keyframe per step until the task succeeds or max_steps are used.
+    """Reset, then the real cell's episode runner in process, until success or max_steps.
 
-    A contact deeper than FORCED_CONTACT_M ends the episode as a failure, as a real arm's
-    collision detection would stop it: any success from there on would be the kinematic arm's,
-    not the policy's.
+    suite.episodes.EpisodeRunner, as the executor runs it on a real cell and in the sim profile,
+    asks for each step; the policy answers, the cell executes the keyframe (a refused plan is a
+    wasted step) and reports the step's MotionStatus; the task's success check is the judge. A
+    step the policy answers with nothing (None, or a refused grid: the policy node then sends no
+    keyframe) lets IDLE_STEP_S pass and ends as the runner's step timeout. A contact deeper
+    than FORCED_CONTACT_M aborts the episode as a failure, as a real arm's collision detection
+    would stop it: any success from there on would be the kinematic arm's, not the policy's.
+    The clock is the loop's own (no sleeping): IDLE_STEP_S per step.
     """
     observation = cell.reset(task, variation, seed, variant)
     policy.reset(observation.instruction)
+    runner = EpisodeRunner(max_steps=max_steps, step_timeout_s=IDLE_STEP_S,
+                           judge_timeout_s=IDLE_STEP_S)
+    now = 0
+    pending = collections.deque(runner.on_joint_states(now) + runner.on_policy_listening(now)
+                                + runner.on_instruction(now))
     refusals: list[str] = []
     deepest = 0.0
-    for step in range(max_steps):
-        try:
-            action = policy.act(observation, step)
-        except Rejected as refused:
-            # What the policy node does with a grid it refuses (empty, out of range): no
-            # keyframe, the step is wasted, the next observation is tried.
-            refusals.append(f'policy_{refused.cause}')
-            action = None
-        if action is None:
-            observation = cell.idle(IDLE_STEP_S)
-        else:
+    while pending:
+        topic, msg = pending.popleft()
+        if topic == STEP_REQUEST:
+            request = StepRequest.from_msg(msg)
+            try:
+                action = policy.act(observation, request.step)
+            except Rejected as refused:
+                refusals.append(f'policy_{refused.cause}')
+                action = None
+            if action is None:
+                observation = cell.idle(IDLE_STEP_S)
+                now += runner.sequencer.timeout_ns
+                pending.extend(runner.tick(now))                  # the step's timeout
+                continue
             result = cell.execute(action)
             observation = result.observation
             deepest = max(deepest, result.penetration_m)
             if not result.executed:
                 refusals.append(result.refusal)
-        if deepest > FORCED_CONTACT_M:
-            return EpisodeOutcome(False, step + 1, tuple(refusals), deepest, True)
-        if cell.success():
-            return EpisodeOutcome(True, step + 1, tuple(refusals), deepest, False)
-    return EpisodeOutcome(False, max_steps, tuple(refusals), deepest, False)
+            now += 1
+            pending.extend(runner.on_status(MotionStatus(
+                request.episode, request.step, 'done' if result.executed else 'refused',
+                '' if result.executed else result.refusal), now))
+        elif topic == EPISODE:
+            event = EpisodeEvent.from_msg(msg)
+            if event.event == 'step_ended':
+                pending.extend(runner.abort('forced_contact', now) if deepest > FORCED_CONTACT_M
+                               else runner.on_judgement(StepJudgement(
+                                   event.episode, event.step, bool(cell.success())), now))
+            elif event.event == 'ended':
+                return EpisodeOutcome(bool(event.success), event.step + 1, tuple(refusals),
+                                      deepest, event.reason == 'forced_contact')
+    raise RuntimeError(f'episode runner of {task} seed {seed} went quiet before it ended')
 
 
 def evaluate(policy_factory: Callable[[SimCell], EvalPolicy], *, tasks: Sequence[str],
