@@ -127,21 +127,28 @@ def test_manifest_and_reuse(cache, caplog):
     assert {p: p.stat().st_mtime_ns for p in (cache.directory / 'samples').iterdir()} == mtimes
 
 
-def test_rebuilds_on_changed_setting_or_bag(cache, tmp_path):
+def test_rebuilds_on_changed_setting_or_bag(cache, tmp_path, caplog):
     directory = tmp_path / 'cache'
     shutil.copytree(cache.directory, directory)
     bag = tmp_path / BAG.name
     shutil.copytree(BAG, bag)
     copied = build_dataset([bag], directory, DatasetConfig(), progress=False)
     assert not copied.built and copied.manifest_hash == cache.manifest_hash
-    fewer = build_dataset([bag], directory, DatasetConfig(views_per_sample=3), progress=False)
+    with caplog.at_level(logging.WARNING):
+        fewer = build_dataset([bag], directory, DatasetConfig(views_per_sample=3),
+                              progress=False)
     assert fewer.built and fewer.manifest_hash != cache.manifest_hash
+    # The samples it replaced are not lost silently: the warning says which setting changed.
+    assert 'rebuilding' in caplog.text and 'views_per_sample 0 -> 3' in caplog.text
     assert len(fewer.load(0).views.names) == 3
     mcap = next(bag.glob('*.mcap'))
     os.utime(mcap, ns=(mcap.stat().st_atime_ns, mcap.stat().st_mtime_ns + 10**9))
-    touched = build_dataset([bag], directory, DatasetConfig(views_per_sample=3),
-                            progress=False)
+    caplog.clear()
+    with caplog.at_level(logging.WARNING):
+        touched = build_dataset([bag], directory, DatasetConfig(views_per_sample=3),
+                                progress=False)
     assert touched.built and touched.manifest_hash != fewer.manifest_hash
+    assert '1 bags changed' in caplog.text
 
 
 @pytest.mark.parametrize('field, value', [('views_per_sample', -1), ('feature_pool', 0),

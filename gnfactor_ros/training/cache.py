@@ -243,6 +243,31 @@ def _reusable(directory: Path, manifest_hash: str) -> bool:
         (directory / 'samples' / f'{e["id"]}.npz').is_file() for e in manifest['samples'])
 
 
+def _rebuild_reason(directory: Path, fingerprints: list[dict], config: DatasetConfig) -> str:
+    """What differs from the cache already in directory ('' when there is none): settings by
+    name and value, and the counts of bags added, removed and changed."""
+    try:
+        old = json.loads((directory / 'manifest.json').read_text())
+    except (OSError, ValueError):
+        return ''
+    reasons = []
+    # Settings an older cache did not record had their default then (e.g. demo_stride 0).
+    before, now = old.get('settings') or {}, dataclasses.asdict(config)
+    defaults = dataclasses.asdict(DatasetConfig())
+    for key in sorted(now):
+        if key not in _NOT_IDENTITY and before.get(key, defaults[key]) != now[key]:
+            reasons.append(f'{key} {before.get(key, defaults[key])!r} -> {now[key]!r}')
+    old_bags = {b['name']: b['hash'] for b in old.get('bags') or []}
+    new_bags = {b['name']: b['hash'] for b in fingerprints}
+    added, removed = set(new_bags) - set(old_bags), set(old_bags) - set(new_bags)
+    changed = [n for n in set(new_bags) & set(old_bags) if new_bags[n] != old_bags[n]]
+    for count, what in ((len(added), 'added'), (len(removed), 'removed'),
+                        (len(changed), 'changed')):
+        if count:
+            reasons.append(f'{count} bags {what}')
+    return '; '.join(reasons) or 'its samples are incomplete or its format is older'
+
+
 def build_dataset(bags: list[Path] | Path, cache_dir: Path, config: DatasetConfig, *,
                   progress: bool = True) -> DatasetCache:
     """Build the cache from demo bags, or reuse it when the bags and settings are unchanged."""
@@ -260,6 +285,12 @@ def build_dataset(bags: list[Path] | Path, cache_dir: Path, config: DatasetConfi
     if _reusable(directory, digest):
         LOG.info('dataset cache %s: reusing (%s, same bags and settings)', directory, digest[:12])
         return DatasetCache(directory)
+    stale = _rebuild_reason(directory, fingerprints, config)
+    if stale:
+        # The old samples are deleted below: say why, so a cache shared by runs with other
+        # settings (e.g. model_config 'cpu' vs 'config/model_cpu.yaml') is not lost silently.
+        LOG.warning('dataset cache %s: rebuilding, its samples are replaced (%s)', directory,
+                    stale)
     LOG.info('dataset cache %s: building from %d bags', directory, len(paths))
     (directory / 'manifest.json').unlink(missing_ok=True)   # invalid until the build completes
     shutil.rmtree(directory / 'samples', ignore_errors=True)
