@@ -164,6 +164,10 @@ def test_items_collate_into_a_policy_batch(cache, model, language):
     dataset = TrainingDataset(cache, model, augment=None, num_rays=16, seed=3,
                               language=language)
     assert 1 <= len(dataset) <= len(cache)
+    # Each item's demo step, for the trainer's first_step_weight: 0, 1, ... per bag.
+    steps = dataset.keyframe_steps()
+    assert steps == [cache.entry(i)['step'] for i in dataset.indices] and steps[0] == 0
+    assert steps == sorted(steps) and len(set(steps)) == len(steps) > 1   # one bag here
     n = model.scene.voxel_size
     item = dataset[0]
     shapes = {BatchKey.GRID: (10, n, n, n), BatchKey.PROPRIO: (4,),

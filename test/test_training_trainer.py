@@ -21,7 +21,8 @@ from gnfactor_ros.model.config import config_from_dict, load_config
 from gnfactor_ros.model.policy import GNFactorPolicy
 from gnfactor_ros.training.distributed import DistributedContext, wrap_model
 from gnfactor_ros.training.sample import TargetViews
-from gnfactor_ros.training.trainer import compute_gradients, train, TrainConfig
+from gnfactor_ros.training.trainer import (batch_indices, compute_gradients, sample_weights,
+                                           train, TrainConfig)
 from gnfactor_ros.training.logs import CsvLog
 
 CPU = torch.device('cpu')
@@ -99,6 +100,29 @@ def test_config_is_validated_and_defaults_come_from_the_model():
         TrainConfig(model_config=tiny_config(), out='r', batch_size=0)
     with pytest.raises(ValueError, match='baseline'):
         TrainConfig(model_config=tiny_config(), out='r', baseline='rvt')
+
+
+def test_first_step_weight_draws_first_keyframes_that_much_more_often():
+    class Steps:                                   # 3 first keyframes among 12 items
+        def __len__(self):
+            return 12
+
+        def keyframe_steps(self):
+            return [0, 1, 2, 3] * 3
+
+    assert sample_weights(Steps(), 1.0) is None                       # uniform as before
+    weights = sample_weights(Steps(), 3.0)
+    assert weights.tolist() == [3.0, 1.0, 1.0, 1.0] * 3
+    draws = [i for step in range(4000) for i in batch_indices(12, 2, 0, step, weights)]
+    first = np.mean([i % 4 == 0 for i in draws])
+    # 9 of 18 weight units: half of the draws (uniform: a quarter).
+    assert 0.45 < first < 0.55, first
+    assert all(len(set(batch_indices(12, 2, 0, s, weights))) == 2 for s in range(50))
+    assert batch_indices(12, 2, 0, 7, weights) == batch_indices(12, 2, 0, 7, weights)  # resume
+    with pytest.raises(ValueError, match='first_step_weight=0'):
+        TrainConfig(model_config=tiny_config(), out='r', first_step_weight=0)
+    with pytest.raises(ValueError, match='keyframe_steps'):
+        sample_weights([1, 2], 2.0)
 
 
 def test_loss_falls_and_csv_curves_renders_checkpoint_are_written(tmp_path):

@@ -48,6 +48,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='render a view through the field every N steps (0: never)')
     parser.add_argument('--rays', type=int, help='rays per sample (default: render section)')
     parser.add_argument('--no-augment', action='store_true', help='no SE(3) augmentation')
+    parser.add_argument('--first-step-weight', type=float, default=train('first_step_weight'),
+                        help="draw each episode's first keyframe this many times more often "
+                             'than the others (1: uniform)')
     parser.add_argument('--teacher', default=dataset('teacher'),
                         help='teacher backend for the feature targets (dataset cache)')
     parser.add_argument('--teacher-model', default=dataset('teacher_model'),
@@ -66,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
         batch_size=args.batch_size, checkpoint_every=args.checkpoint_every,
         log_every=args.log_every, render_every=args.render_every, seed=args.seed,
         device=args.device, baseline=args.baseline or '', num_rays=args.rays,
-        augment=not args.no_augment)
+        augment=not args.no_augment, first_step_weight=args.first_step_weight)
     dataset_config = DatasetConfig(model_config=str(args.config), teacher=args.teacher,
                                    teacher_model=args.teacher_model)
     train_from_bags(config, args.bags, args.cache or args.out / 'cache', dataset_config,

@@ -107,6 +107,10 @@ class TrainingDataset(torch.utils.data.Dataset):
                                         torch.from_numpy(np.maximum(std, 1e-3)).float())
         return self._feature_statistics
 
+    def keyframe_steps(self) -> list[int]:
+        """The demo step (0 = the episode's first keyframe) each item predicts, in item order."""
+        return [int(self.cache.entry(i)['step']) for i in self.indices]
+
     def set_epoch(self, epoch: int) -> None:
         """Items of the next epoch draw from (seed, index, epoch)."""
         self.epoch = int(epoch)

@@ -53,6 +53,11 @@ class TrainConfig:
     num_rays: int | None = None           # rays per sample; None: model_config.render
     augment: bool = True                  # SE(3) augmentation (the dataset applies it)
     render_max_side: int = 64             # rendered views: pixels along the longer side
+    # How much more often an episode's first keyframe is drawn than the others (1 = uniform).
+    # Why: the first keyframe is where the instruction alone decides (which drawer, which
+    # colour); later ones can follow the gripper. The shipped 5000-step PerAct sent 38% of its
+    # own training demos' first keyframes > 3 cm off and 6% of the later ones.
+    first_step_weight: float = 1.0
 
     def __post_init__(self) -> None:
         optim, render = self.model_config.optim, self.model_config.render
@@ -68,6 +73,11 @@ class TrainConfig:
                 raise ValueError(f'TrainConfig.{name}={value!r}: expected an integer >= 1')
         if self.render_every < 0:
             raise ValueError(f'TrainConfig.render_every={self.render_every}: expected >= 0')
+        if not (isinstance(self.first_step_weight, (int, float))
+                and not isinstance(self.first_step_weight, bool)
+                and 0 < self.first_step_weight < float('inf')):
+            raise ValueError(f'TrainConfig.first_step_weight={self.first_step_weight!r}: '
+                             'expected a number > 0 (1 = uniform sampling)')
         if self.baseline not in BASELINES:
             raise ValueError(f'TrainConfig.baseline={self.baseline!r}: expected one of '
                              f"{BASELINES} ('' = GNFactor)")
@@ -110,12 +120,36 @@ def seed_everything(seed: int) -> None:
     random.seed(seed)
 
 
-def batch_indices(dataset_size: int, batch_size: int, seed: int, step: int) -> list[int]:
-    """The global batch of update `step`: distinct indices when the dataset has enough."""
+def batch_indices(dataset_size: int, batch_size: int, seed: int, step: int,
+                  weights: torch.Tensor | None = None) -> list[int]:
+    """The global batch of update `step`: distinct indices when the dataset has enough.
+
+    weights (dataset_size,) > 0: drawn in proportion to them (first_step_weight) instead of
+    uniformly; still a pure function of (seed, step), so a resumed run draws the same batches.
+    """
     generator = torch.Generator().manual_seed(derive_seed(seed, step))
+    if weights is not None:
+        if weights.shape != (dataset_size,) or not bool((weights > 0).all()):
+            raise ValueError(f'batch_indices weights {tuple(weights.shape)}: expected '
+                             f'({dataset_size},) all > 0')
+        return torch.multinomial(weights, batch_size, replacement=batch_size > dataset_size,
+                                 generator=generator).tolist()
     if batch_size <= dataset_size:
         return torch.randperm(dataset_size, generator=generator)[:batch_size].tolist()
     return torch.randint(0, dataset_size, (batch_size,), generator=generator).tolist()
+
+
+def sample_weights(dataset: Any, first_step_weight: float) -> torch.Tensor | None:
+    """(len(dataset),) draw weights: first_step_weight at an episode's first keyframe, 1 at
+    the others; None (uniform) at 1.0. The dataset says each item's step (keyframe_steps)."""
+    if first_step_weight == 1.0:
+        return None
+    steps = _dataset_attr(dataset, 'keyframe_steps', None)
+    if steps is None:
+        raise ValueError(f'first_step_weight={first_step_weight}: the dataset does not say '
+                         "its items' keyframe steps (keyframe_steps())")
+    first = torch.tensor(steps()) == 0                                  # (len,)
+    return torch.where(first, float(first_step_weight), 1.0).double()
 
 
 def stack_items(items: Sequence[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
@@ -237,13 +271,14 @@ def train(config: TrainConfig, dataset: Any, *, resume: bool = True,
     target = _render_target(render_dataset or dataset) if policy.renderer is not None else None
     if main and policy.renderer is not None and target is None and config.render_every:
         logger.warning('the dataset has no extra views to render: no view renders this run')
+    weights = sample_weights(dataset, config.first_step_weight)
     began, row = time.monotonic(), (log.rows[-1] if log and log.rows else {})
     title = f'{config.policy_config.name} {config.baseline or "gnfactor"}'
     bar = tqdm(range(start + 1, config.steps + 1), initial=start, total=config.steps,
                desc=f'train {config.baseline or "gnfactor"}', unit='step',
                disable=not (progress and main))
     for step in bar:
-        indices = batch_indices(len(dataset), config.batch_size, config.seed, step)
+        indices = batch_indices(len(dataset), config.batch_size, config.seed, step, weights)
         positions = context.shard(range(config.batch_size))
         batch = fetch_batch(dataset, [indices[j] for j in positions], positions, config.seed,
                             step, device)
