@@ -162,7 +162,8 @@ def run_episode(cell: SimCell, policy: EvalPolicy, task: str, variation: int, se
     keyframe) lets IDLE_STEP_S pass and ends as the runner's step timeout. A contact deeper
     than FORCED_CONTACT_M aborts the episode as a failure, as a real arm's collision detection
     would stop it: any success from there on would be the kinematic arm's, not the policy's.
-    The clock is the loop's own (no sleeping): IDLE_STEP_S per step.
+    The runner's clock is the loop's own (nothing sleeps): a step without a keyframe moves it
+    by the step timeout, an executed step by 1 ns.
     """
     observation = cell.reset(task, variation, seed, variant)
     policy.reset(observation.instruction)
