@@ -151,6 +151,33 @@ def test_rebuilds_on_changed_setting_or_bag(cache, tmp_path, caplog):
     assert '1 bags changed' in caplog.text
 
 
+def test_another_model_config_reuses_the_cache_also_one_built_before(cache, tmp_path):
+    """The extraction never reads the model config, so it is not in the cache's identity; a
+    cache whose hash still has it (built before) is reused too, under its own hash."""
+    import hashlib
+    directory = tmp_path / 'cache'
+    shutil.copytree(cache.directory, directory)
+    config_path = str(Path(__file__).resolve().parents[1] / 'config' / 'model_cpu.yaml')
+    other = build_dataset(BAG.parent / BAG.name, directory,
+                          DatasetConfig(model_config=config_path), progress=False)
+    assert not other.built and other.manifest_hash == cache.manifest_hash
+    # A manifest hashed the old way: model_config 'cpu' in the identity.
+    manifest = json.loads((directory / 'manifest.json').read_text())
+    identity = {'format': manifest['format'],
+                'settings': {**DatasetConfig().identity(), 'model_config': 'cpu'},
+                'bags': [{'name': b['name'], 'hash': b['hash']} for b in manifest['bags']]}
+    legacy = hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()
+    manifest['manifest_hash'] = legacy
+    (directory / 'manifest.json').write_text(json.dumps(manifest))
+    old = build_dataset(BAG.parent / BAG.name, directory, DatasetConfig(model_config=config_path),
+                        progress=False)
+    assert not old.built and old.manifest_hash == legacy      # checkpoints keep matching it
+    changed = build_dataset(BAG.parent / BAG.name, directory,
+                            DatasetConfig(model_config=config_path, views_per_sample=2),
+                            progress=False)
+    assert changed.built                                      # a real setting still rebuilds
+
+
 @pytest.mark.parametrize('field, value', [('views_per_sample', -1), ('feature_pool', 0),
                                           ('teacher', 'no_such_teacher'),
                                           ('model_config', 'no_such_config'),

@@ -43,8 +43,10 @@ from gnfactor_ros.training.sample import RawSample, TargetViews
 LOG = logging.getLogger(__name__)
 FORMAT_VERSION = 1
 BAG_HASH_METHOD = 'sha256(metadata.yaml bytes + per .mcap: name, size, mtime_ns)'
-# Settings that change how the cache is computed but not what it holds.
-_NOT_IDENTITY = ('teacher_device',)
+# Settings that change how the cache is computed but not what it holds. model_config is only
+# validated: the extraction reads the bags, the camera and the teacher, never the model, so
+# two runs of different heads or fields (or 'cpu' vs 'config/model_cpu.yaml') share a cache.
+_NOT_IDENTITY = ('teacher_device', 'model_config')
 
 
 @dataclass(frozen=True)
@@ -231,7 +233,19 @@ class DatasetCache:
         return np.stack(maps)                                           # (V, h, w, F)
 
 
-def _reusable(directory: Path, manifest_hash: str) -> bool:
+def _legacy_hash(manifest: dict, fingerprints: list[dict], config: DatasetConfig) -> str:
+    """The hash a cache built before model_config left the identity has for these bags and
+    settings: the same identity with the manifest's own model_config in it."""
+    old = (manifest.get('settings') or {}).get('model_config')
+    if not isinstance(old, str):
+        return ''
+    identity = {'format': FORMAT_VERSION, 'settings': {**config.identity(), 'model_config': old},
+                'bags': [{'name': b['name'], 'hash': b['hash']} for b in fingerprints]}
+    return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()
+
+
+def _reusable(directory: Path, manifest_hash: str, fingerprints: list[dict],
+              config: DatasetConfig) -> bool:
     path = directory / 'manifest.json'
     if not path.is_file():
         return False
@@ -239,7 +253,9 @@ def _reusable(directory: Path, manifest_hash: str) -> bool:
         manifest = json.loads(path.read_text())
     except ValueError:
         return False
-    return manifest.get('manifest_hash') == manifest_hash and all(
+    same = manifest.get('manifest_hash') in (manifest_hash,
+                                             _legacy_hash(manifest, fingerprints, config))
+    return same and all(
         (directory / 'samples' / f'{e["id"]}.npz').is_file() for e in manifest['samples'])
 
 
@@ -282,9 +298,11 @@ def build_dataset(bags: list[Path] | Path, cache_dir: Path, config: DatasetConfi
         raise ValueError(f'bags {names}: names must be unique (they name the samples)')
     digest = manifest_hash_of(fingerprints, config)
     directory = Path(cache_dir)
-    if _reusable(directory, digest):
-        LOG.info('dataset cache %s: reusing (%s, same bags and settings)', directory, digest[:12])
-        return DatasetCache(directory)
+    if _reusable(directory, digest, fingerprints, config):
+        cache = DatasetCache(directory)
+        LOG.info('dataset cache %s: reusing (%s, same bags and settings)', directory,
+                 cache.manifest_hash[:12])
+        return cache
     stale = _rebuild_reason(directory, fingerprints, config)
     if stale:
         # The old samples are deleted below: say why, so a cache shared by runs with other
