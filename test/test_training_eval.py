@@ -21,7 +21,8 @@ from gnfactor_ros.training.eval_report import (EpisodeRecord, EvalResults, FORCE
                                                write_report)
 from gnfactor_ros.training.evaluate import (BagExpertPredictor, CheckpointPolicy,
                                             DoNothingPolicy, episode_seed, evaluate,
-                                            offline_metrics, ScriptedExpertPolicy)
+                                            first_step_misses, offline_metrics,
+                                            ScriptedExpertPolicy)
 
 BAG = share_dir('bags') / 'push_button_v00_s0000'
 
@@ -183,8 +184,12 @@ def test_offline_metrics_of_the_expert_are_exact_and_of_a_perturbed_answer_worse
     assert good['answered'] == good['expected'] == 4
     assert good['translation_cm_mean'] < 0.5
     assert good['rotation_accuracy'] == 1.0 and good['gripper_accuracy'] == 1.0
+    assert good['first_keyframe_miss_3cm'] == good['later_keyframe_miss_3cm'] == 0.0
     bad = offline_metrics(_Perturbed(), [BAG], progress=False)['all']
     assert 4.5 < bad['translation_cm_median'] < 5.5
+    assert bad['first_keyframe_miss_3cm'] == bad['later_keyframe_miss_3cm'] == 1.0   # 5 cm
+    split = first_step_misses([(0, 4.0), (0, 1.0), (1, 0.5), (2, 3.5), (3, 0.2), (4, 0.1)])
+    assert split == {'first_keyframe_miss_3cm': 0.5, 'later_keyframe_miss_3cm': 0.25}
     assert bad['rotation_accuracy'] == 0.0 and bad['gripper_accuracy'] == 0.0
 
 
