@@ -67,6 +67,10 @@ heads:
   fuse_channels: 0
   mlp_hidden: 128
   action_features: local        # rotation/gripper/collision also read the target voxel + proprio
+  # true: the instruction also gates the heads' channels (FiLM). Measured in
+  # bench/learning_film/ (5000 steps, 80 demos/task): PerAct 26.7% -> 29.1% over 450 episodes,
+  # turn_tap 34.7% -> 48.0%. Off until a pair trained with it ships (models/cpu is without).
+  language_film: false
 loss:
   action_weight: 1.0
   # The field's share of the gradient into the volume (train_log.csv field_grad_share): 27%
