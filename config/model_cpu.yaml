@@ -68,8 +68,8 @@ heads:
   mlp_hidden: 128
   action_features: local        # rotation/gripper/collision also read the target voxel + proprio
   # true: the instruction also gates the heads' channels (FiLM). Measured in
-  # bench/learning_film/ (5000 steps, 80 demos/task): PerAct 26.7% -> 29.1% over 450 episodes,
-  # turn_tap 34.7% -> 48.0%. Off until a pair trained with it ships (models/cpu is without).
+  # bench/learning_film/ (5000 steps, 80 demos/task, 450 episodes): GNFactor 24.0% -> 31.3%,
+  # PerAct 26.7% -> 29.1%. Off until a pair trained with it ships (models/cpu is without).
   language_film: false
 loss:
   action_weight: 1.0
