@@ -67,10 +67,10 @@ heads:
   fuse_channels: 0
   mlp_hidden: 128
   action_features: local        # rotation/gripper/collision also read the target voxel + proprio
-  # true: the instruction also gates the heads' channels (FiLM). Measured in
-  # bench/learning_film/ (5000 steps, 80 demos/task, 450 episodes): GNFactor 24.0% -> 31.3%,
-  # PerAct 26.7% -> 29.1%. Off until a pair trained with it ships (models/cpu is without).
-  language_film: false
+  # true: the instruction also scales and shifts the heads' channels (FiLM, zero-initialized).
+  # Measured in bench/learning_film/ (5000 steps, 80 demos/task, 450 episodes): GNFactor
+  # 24.0% -> 31.3%, PerAct 26.7% -> 29.1%; it gains where the instruction picks between places.
+  language_film: true
 loss:
   action_weight: 1.0
   # The field's share of the gradient into the volume (train_log.csv field_grad_share): 27%
