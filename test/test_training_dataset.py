@@ -151,6 +151,22 @@ def test_rebuilds_on_changed_setting_or_bag(cache, tmp_path, caplog):
     assert '1 bags changed' in caplog.text
 
 
+def test_two_builds_at_once_share_one_cache(cache, tmp_path):
+    """Two trainings started together on one cache folder (`bench learning --only gnfactor &
+    --only peract`): one builds, the other waits and reuses it; neither deletes the other's
+    samples."""
+    from concurrent.futures import ThreadPoolExecutor
+    directory = tmp_path / 'cache'
+    with ThreadPoolExecutor(2) as pool:
+        both = list(pool.map(lambda _: build_dataset([BAG], directory, DatasetConfig(),
+                                                     progress=False), range(2)))
+    assert sorted(c.built for c in both) == [False, True]
+    assert both[0].manifest_hash == both[1].manifest_hash == cache.manifest_hash
+    assert sorted(p.name for p in (directory / 'samples').iterdir()) == sorted(
+        f'{s}.npz' for s in cache.samples)
+    assert len(both[0].load(len(cache) - 1).views.names) > 0
+
+
 def test_another_model_config_reuses_the_cache_also_one_built_before(cache, tmp_path):
     """The extraction never reads the model config, so it is not in the cache's identity; a
     cache whose hash still has it (built before) is reused too, under its own hash."""

@@ -22,6 +22,7 @@ build, naming each: a dataset never silently holds fewer demos than the folder h
 from __future__ import annotations
 
 import dataclasses
+import fcntl
 import hashlib
 import json
 import logging
@@ -287,7 +288,6 @@ def _rebuild_reason(directory: Path, fingerprints: list[dict], config: DatasetCo
 def build_dataset(bags: list[Path] | Path, cache_dir: Path, config: DatasetConfig, *,
                   progress: bool = True) -> DatasetCache:
     """Build the cache from demo bags, or reuse it when the bags and settings are unchanged."""
-    from gnfactor_ros.training.extract import extract_bag   # bag reading only when building
     if not isinstance(config, DatasetConfig):
         raise ConfigError(f'config {config!r}: expected a DatasetConfig')
     paths = list_bags(bags)
@@ -298,6 +298,17 @@ def build_dataset(bags: list[Path] | Path, cache_dir: Path, config: DatasetConfi
         raise ValueError(f'bags {names}: names must be unique (they name the samples)')
     digest = manifest_hash_of(fingerprints, config)
     directory = Path(cache_dir)
+    directory.mkdir(parents=True, exist_ok=True)
+    # Two trainings on one cache (`bench learning --only gnfactor & --only peract`): the second
+    # waits here for the first's build and then reuses it, instead of deleting its samples.
+    with open(directory / '.build.lock', 'w') as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        return _build_locked(paths, fingerprints, digest, directory, config, progress)
+
+
+def _build_locked(paths: list[Path], fingerprints: list[dict], digest: str, directory: Path,
+                  config: DatasetConfig, progress: bool) -> DatasetCache:
+    from gnfactor_ros.training.extract import extract_bag   # bag reading only when building
     if _reusable(directory, digest, fingerprints, config):
         cache = DatasetCache(directory)
         LOG.info('dataset cache %s: reusing (%s, same bags and settings)', directory,
