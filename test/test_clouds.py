@@ -91,6 +91,12 @@ def test_grid_round_trip_is_exact(bag_cloud, order):
     assert [f.name for f in msg.fields] == ['x', 'y', 'z', 'r', 'g', 'b', 'rgb', 'i', 'j', 'k']
     grid = clouds.cloud_to_grid(msg, scene)
     assert grid.dtype == torch.float32 and torch.equal(grid, voxels.grid)
+    # The voxelizer node's path (no dense grid) writes the same bytes.
+    sparse = Voxelizer(scene).voxelize_sparse(*bag_cloud)
+    assert bytes(clouds.sparse_to_cloud(sparse, scene, 42).data) == bytes(
+        clouds.grid_to_cloud(voxels.grid, scene, 42).data)
+    with pytest.raises(ValueError, match='N=40 with 10 channels: expected N=80'):
+        clouds.sparse_to_cloud(sparse, dataclasses.replace(scene, voxel_size=80), 42)
 
 
 def test_grid_of_other_bounds_or_size_is_a_mismatch(bag_cloud):

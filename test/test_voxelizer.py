@@ -247,6 +247,15 @@ def test_backends_are_bit_identical_to_the_float32_oracle(scene, colour):
         assert result.grid.is_contiguous() and result.grid.dtype == torch.float32
         assert result.num_out_of_bounds == outside and result.num_points == pts.shape[0]
         assert result.num_occupied == int(expected[9].sum())
+        # The sparse form (the voxelizer node's): the same voxels, ascending, bit for bit.
+        sparse = Voxelizer(scene, backend=backend).voxelize_sparse(pts, colors)
+        assert torch.equal(sparse.dense(), result.grid), backend
+        occupied = torch.nonzero(result.grid[9])                              # (K, 3) row-major
+        assert torch.equal(sparse.ijk(), occupied)
+        assert sparse.features.shape == (10, occupied.shape[0])
+        assert sparse.cells.dtype == torch.int64 and sparse.features.dtype == torch.float32
+        assert (sparse.num_out_of_bounds, sparse.num_points, sparse.num_occupied) == (
+            outside, pts.shape[0], result.num_occupied)
     # The float64 loop reference agrees to float32 rounding.
     np.testing.assert_allclose(results['numpy'].grid.numpy(),
                                reference_voxelize(pts, colors, scene), atol=1e-6, rtol=0.0)
@@ -284,6 +293,10 @@ def test_backends_agree_on_empty_clouds_and_batches():
     assert not batch[2].any() and batch[0].any()
     empty = numpy_vox.voxelize(*clouds[2])
     assert (empty.num_points, empty.num_occupied, empty.num_out_of_bounds) == (0, 0, 0)
+    for voxelizer in (numpy_vox, torch_vox):
+        sparse = voxelizer.voxelize_sparse(*clouds[2])
+        assert sparse.num_occupied == 0 and sparse.features.shape == (10, 0)
+        assert torch.equal(sparse.dense(), empty.grid)
 
 
 def test_points_that_overflow_the_finite_check_sum_are_accepted():

@@ -2,7 +2,8 @@
 
 - voxelizer: the keyframe pipeline's cloud -> grid stage vs the plain reference, on 128x128 and
   640x480 clouds of its frame -> cloud stage, per config; and the CPU's numpy path vs the torch
-  path (the previous implementation) at 640x480, interleaved;
+  path (the previous implementation) at 640x480, interleaved; the voxelizer node's step (cloud
+  -> grid message) from the occupied voxels vs through the dense grid, interleaved;
 - attention: fused scaled_dot_product_attention vs einsum attention of the Perceiver's shapes;
 - policy forward (select_action's network pass) at the paper and cpu configs, fp32 and bf16
   (`gnfactor bench precision`, bench/precision.py: bf16's agreement with fp32 on bags);
@@ -26,6 +27,7 @@ from gnfactor_ros.core.camera import CameraIntrinsics
 from gnfactor_ros.core.synthetic_scene import render_tabletop
 from gnfactor_ros.core.voxelizer import Voxelizer
 from gnfactor_ros.core.voxelizer_reference import reference_voxelize
+from gnfactor_ros.data.clouds import grid_to_cloud, sparse_to_cloud
 from gnfactor_ros.model.attention import Attention
 from gnfactor_ros.model.batch import BatchKey, random_batch
 from gnfactor_ros.model.config import GNFactorConfig, load_config
@@ -72,6 +74,15 @@ def bench_voxelizer(settings: BenchSettings) -> list[Row]:
             rows.append(Row('voxelizer', f'{case}, numpy path', numpy_s,
                             'torch path (previous), interleaved', torch_s,
                             f'bit-identical grids; torch {torch.get_num_threads()} threads'))
+        # The voxelizer node's whole step: cloud -> grid message, from the occupied voxels
+        # (voxelize_sparse) vs through the dense grid (the previous node), interleaved.
+        sparse_s, dense_s = measure_interleaved(
+            lambda: sparse_to_cloud(cloud_to_grid.voxelize_sparse(points, colors), scene, 1),
+            lambda: grid_to_cloud(cloud_to_grid.voxelize(points, colors).grid, scene, 1),
+            repeats=4 * settings.repeats)
+        rows.append(Row('voxelizer', f'{case}, node: cloud -> grid message', sparse_s,
+                        'via the dense grid (previous), interleaved', dense_s,
+                        'identical message bytes; only occupied voxels are built'))
     return rows
 
 

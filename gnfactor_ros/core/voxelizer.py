@@ -59,6 +59,39 @@ class VoxelGrid:
     num_occupied: int  # occupied voxels of the cropped grid
 
 
+@dataclass(frozen=True)
+class SparseVoxels:
+    """One voxelized cloud's occupied voxels: the grid without its empty (all-zero) voxels.
+
+    What the voxelizer node publishes (one point per occupied voxel), so it never builds the
+    dense grid: at 100^3 that is 40 MB to zero and write, a third of the dense voxelize time.
+    dense() gives the VoxelGrid's tensor bit for bit (the dense path writes these same values).
+    """
+
+    cells: torch.Tensor     # (K,) int64 flat voxel index (i N + j) N + k, ascending
+    features: torch.Tensor  # (10, K) float32: the grid's channels of those voxels, in order
+    voxel_size: int         # N
+    num_points: int
+    num_out_of_bounds: int
+
+    @property
+    def num_occupied(self) -> int:
+        return int(self.cells.shape[0])
+
+    def ijk(self) -> torch.Tensor:
+        """(K, 3) int64 voxel indices (i, j, k) of the occupied voxels, row-major order."""
+        n = self.voxel_size
+        return torch.stack([self.cells // (n * n), (self.cells // n) % n, self.cells % n],
+                           dim=1)
+
+    def dense(self) -> torch.Tensor:
+        """The (10, N, N, N) grid: these voxels' features, zero elsewhere."""
+        n = self.voxel_size
+        out = torch.zeros((10, n ** 3), dtype=torch.float32, device=self.features.device)
+        out[:, self.cells] = self.features
+        return out.view(10, n, n, n)
+
+
 class Voxelizer:
     """Scatter-mean voxelizer over a SceneConfig's bounds, on any torch device."""
 
@@ -111,16 +144,35 @@ class Voxelizer:
         n = self.scene.voxel_size
         pts, rgb = self._prepare(points, colors, 0)
         if self.backend == 'numpy':
+            cells, features, outside = self._sparse_numpy(pts, rgb)
             out = np.zeros((10, n ** 3), dtype=np.float32)                   # calloc: see top
-            outside, occupied = self._fill_numpy(pts, rgb, out)
+            out[:, cells] = features                                         # (10, K) scattered
             grid = torch.from_numpy(out).view(10, n, n, n)                   # (10, N, N, N)
             return VoxelGrid(grid=grid, num_points=int(pts.shape[0]),
-                             num_out_of_bounds=outside, num_occupied=occupied)
+                             num_out_of_bounds=outside, num_occupied=int(cells.shape[0]))
         cell, inside = self._cells(pts, 0)
         grid, occupied = self._scatter(pts[inside], rgb[inside], cell, batch=1)
         return VoxelGrid(grid=grid[0], num_points=int(pts.shape[0]),
                          num_out_of_bounds=int(pts.shape[0] - cell.shape[0]),
                          num_occupied=occupied)
+
+    def voxelize_sparse(self, points: ArrayLike, colors: ArrayLike) -> SparseVoxels:
+        """voxelize() without the dense grid: the occupied voxels' cells and features.
+
+        Same validation and arithmetic, so SparseVoxels.dense() equals voxelize().grid.
+        """
+        pts, rgb = self._prepare(points, colors, 0)
+        if self.backend == 'numpy':
+            cells, features, outside = self._sparse_numpy(pts, rgb)
+            return SparseVoxels(cells=torch.from_numpy(cells),
+                                features=torch.from_numpy(features),
+                                voxel_size=self.scene.voxel_size, num_points=int(pts.shape[0]),
+                                num_out_of_bounds=outside)
+        cell, inside = self._cells(pts, 0)
+        cells, features = self._sparse_torch(pts[inside], rgb[inside], cell)
+        return SparseVoxels(cells=cells, features=features.T.contiguous(),
+                            voxel_size=self.scene.voxel_size, num_points=int(pts.shape[0]),
+                            num_out_of_bounds=int(pts.shape[0] - cell.shape[0]))
 
     def voxelize_batch(self, clouds: Sequence[tuple[ArrayLike, ArrayLike]]) -> torch.Tensor:
         """Voxelize B clouds [(points (M_b, 3), colors (M_b, 3)), ...] -> (B, 10, N, N, N).
@@ -140,7 +192,8 @@ class Voxelizer:
         if self.backend == 'numpy':
             out = np.zeros((len(clouds), 10, n ** 3), dtype=np.float32)      # (B, 10, N^3)
             for b, (pts, rgb) in enumerate(prepared):
-                self._fill_numpy(pts, rgb, out[b])
+                cells, features, _ = self._sparse_numpy(pts, rgb)
+                out[b][:, cells] = features
             return torch.from_numpy(out).view(len(clouds), 10, n, n, n)      # (B, 10, N, N, N)
         all_pts, all_rgb, all_cells = [], [], []
         for b, (pts, rgb) in enumerate(prepared):
@@ -239,6 +292,17 @@ class Voxelizer:
         order, as before, so the grid is bit-identical.
         """
         n = self.scene.voxel_size
+        cells, features = self._sparse_torch(pts, rgb, cell, batch)
+        out = torch.zeros((batch, 10, n ** 3), dtype=torch.float32, device=self.device)
+        out[cells // n ** 3, :, cells % n ** 3] = features                   # (K, 10) scattered
+        # (B, 10, N, N, N); empty voxels all zero
+        return out.view(batch, 10, n, n, n), int(cells.shape[0])
+
+    def _sparse_torch(self, pts: torch.Tensor, rgb: torch.Tensor, cell: torch.Tensor,
+                      batch: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
+        """_scatter's occupied voxels: their cells (K,) int64 in the B N^3 batch grid,
+        ascending, and their features (K, 10) in the scene's channel order."""
+        n = self.scene.voxel_size
         occupied_map = torch.zeros(batch * n ** 3, dtype=torch.bool, device=self.device)
         occupied_map[cell] = True
         cells = occupied_map.nonzero().squeeze(1)                            # (K,) sorted
@@ -256,14 +320,12 @@ class Voxelizer:
         first, second = (xyz, colour) if self.scene.channel_order == 'peract' else (colour, xyz)
         occupied = torch.ones((cells.shape[0], 1), dtype=torch.float32, device=self.device)
         features = torch.cat([first, second, index.to(torch.float32) / n, occupied], dim=1)
-        out = torch.zeros((batch, 10, n ** 3), dtype=torch.float32, device=self.device)
-        out[cells // n ** 3, :, voxel] = features                            # (K, 10) scattered
-        # (B, 10, N, N, N); empty voxels all zero
-        return out.view(batch, 10, n, n, n), int(cells.shape[0])
+        return cells, features                                               # (K,), (K, 10)
 
-    def _fill_numpy(self, pts: torch.Tensor, rgb: torch.Tensor,
-                    out: np.ndarray) -> tuple[int, int]:
-        """Scatter-mean one cloud into `out` (10, N^3), zeroed float32; (outside, occupied).
+    def _sparse_numpy(self, pts: torch.Tensor,
+                      rgb: torch.Tensor) -> tuple[np.ndarray, np.ndarray, int]:
+        """Scatter-mean one cloud: its occupied cells (K,) int64 in N^3 (ascending), their
+        features (10, K) float32 and the number of points outside the bounds.
 
         The bins are computed once for all M points in the padded (N+2)^3 grid, the occupied
         cells come from a bool map of it (flatnonzero: sorted), and a slot map sends each
@@ -315,5 +377,4 @@ class Voxelizer:
         features[6], features[7], features[8] = self._index_of[i], self._index_of[j], \
             self._index_of[k]
         features[9] = 1.0
-        out[:, (i * n + j) * n + k] = features                                # (10, K) scattered
-        return int(count[occupied]), occupied
+        return (i * n + j) * n + k, features, int(count[occupied])

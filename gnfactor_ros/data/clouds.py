@@ -27,6 +27,7 @@ import numpy as np
 import torch
 
 from gnfactor_ros.core.scene import SceneConfig
+from gnfactor_ros.core.voxelizer import SparseVoxels
 from gnfactor_ros.data.messages import header, TYPESTORE
 from gnfactor_ros.core.grid_check import check_voxels
 from gnfactor_ros.core.rejection import Rejected
@@ -171,7 +172,25 @@ def grid_to_cloud(grid: torch.Tensor, scene: SceneConfig, stamp_ns: int,
         raise ValueError(f'grid shape {tuple(grid.shape)}: expected (10, {n}, {n}, {n})')
     cpu = grid.detach().to('cpu', torch.float32)
     ijk = torch.nonzero(cpu[9] > 0)                                   # (K, 3) row-major order
-    values = cpu[:, ijk[:, 0], ijk[:, 1], ijk[:, 2]].T                # (K, 10)
+    return _voxel_cloud(ijk, cpu[:, ijk[:, 0], ijk[:, 1], ijk[:, 2]], scene, stamp_ns, frame_id)
+
+
+def sparse_to_cloud(voxels: SparseVoxels, scene: SceneConfig, stamp_ns: int,
+                    frame_id: str = 'base') -> object:
+    """grid_to_cloud of the grid voxels.dense() would give, byte for byte, without building it
+    (the voxelizer node's path: Voxelizer.voxelize_sparse)."""
+    if voxels.voxel_size != scene.voxel_size or voxels.features.shape[0] != scene.grid_channels:
+        raise ValueError(f'sparse voxels of N={voxels.voxel_size} with '
+                         f'{voxels.features.shape[0]} channels: expected N={scene.voxel_size} '
+                         f'and {scene.grid_channels}')
+    features = voxels.features.detach().to('cpu', torch.float32)      # (10, K)
+    return _voxel_cloud(voxels.ijk().cpu(), features, scene, stamp_ns, frame_id)
+
+
+def _voxel_cloud(ijk: torch.Tensor, features: torch.Tensor, scene: SceneConfig, stamp_ns: int,
+                 frame_id: str) -> object:
+    """ijk (K, 3) row-major order, features (10, K) in the scene's channel order."""
+    values = features.T                                               # (K, 10)
     xyz, rgb = ((values[:, :3], values[:, 3:6]) if scene.channel_order == 'peract'
                 else (values[:, 3:6], values[:, :3]))
     records = np.zeros(len(ijk), dtype=_structured(GRID_FIELDS))

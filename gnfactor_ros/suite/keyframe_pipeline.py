@@ -30,7 +30,7 @@ from gnfactor_ros.core.device import resolve_device
 from gnfactor_ros.core.grid_check import check_grid
 from gnfactor_ros.core.rejection import Rejected
 from gnfactor_ros.core.scene import SceneConfig
-from gnfactor_ros.core.voxelizer import Voxelizer, VoxelGrid
+from gnfactor_ros.core.voxelizer import SparseVoxels, Voxelizer, VoxelGrid
 from gnfactor_ros.data.calibration import CameraCalibration
 from gnfactor_ros.model.batch import PolicyObservation
 
@@ -134,6 +134,14 @@ class CloudToGrid:
         Rejected 'bad_cloud' for a cloud the voxelizer cannot read (a foreign publisher)."""
         try:
             return self.voxelizer.voxelize(points, colors)
+        except ValueError as error:
+            raise Rejected('bad_cloud', str(error)) from None
+
+    def voxelize_sparse(self, points: np.ndarray | torch.Tensor,
+                        colors: np.ndarray | torch.Tensor) -> SparseVoxels:
+        """voxelize() as the occupied voxels only (what the voxelizer node publishes)."""
+        try:
+            return self.voxelizer.voxelize_sparse(points, colors)
         except ValueError as error:
             raise Rejected('bad_cloud', str(error)) from None
 

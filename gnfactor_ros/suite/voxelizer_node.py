@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from gnfactor_ros.core.device import resolve_device
 from gnfactor_ros.core.scene import SceneConfig
 from gnfactor_ros.data import messages
-from gnfactor_ros.data.clouds import cloud_to_points, grid_to_cloud, scene_text
+from gnfactor_ros.data.clouds import cloud_to_points, scene_text, sparse_to_cloud
 from gnfactor_ros.model.config import load_config
 from gnfactor_ros.suite.health import Health
 from gnfactor_ros.suite.keyframe_pipeline import CloudToGrid
@@ -70,8 +70,10 @@ class VoxelizerStage:
                            '"base" (camera_ingest deprojects into the robot base frame)')
         start = time.perf_counter()
         points, colors = cloud_to_points(msg)                    # (M, 3) float32, (M, 3) uint8
-        voxels = self.cloud_to_grid.voxelize(points, colors)     # Rejected 'bad_cloud'
-        grid = grid_to_cloud(voxels.grid, self.scene, messages.stamp_ns(msg), 'base')
+        # The occupied voxels only: the message holds one point per voxel, so the dense grid
+        # (40 MB at 100^3) is never built here.
+        voxels = self.cloud_to_grid.voxelize_sparse(points, colors)   # Rejected 'bad_cloud'
+        grid = sparse_to_cloud(voxels, self.scene, messages.stamp_ns(msg), 'base')
         self.health.latency('voxelize', time.perf_counter() - start)
         self.health.count('grids')
         self.health.count('points_out_of_bounds', voxels.num_out_of_bounds)
