@@ -47,7 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='held-out demo bag or folder of bags for offline keyframe metrics')
     parser.add_argument('--device', default='cuda' if torch.cuda.is_available() else 'cpu')
     parser.add_argument('--precision', choices=PRECISIONS, default='fp32',
-                        help='network precision (bf16: the encoder UNet in bf16, AMX on CPU)')
+                        help="network precision (bf16: the encoder's first conv; AMX on CPU)")
     parser.add_argument('--out', type=Path, default=Path('out/eval'), help='output folder')
     parser.add_argument('--no-progress', action='store_true', help='no progress bars')
 
