@@ -70,7 +70,10 @@ def test_the_streamed_inference_path_equals_the_stored_one(shape, local, monkeyp
                             SPATIAL_SOFTMAX_TEMPERATURE).detach()
     with torch.no_grad():
         streamed = volume_readout(volume, target, SPATIAL_SOFTMAX_TEMPERATURE)
-    torch.testing.assert_close(streamed, stored, rtol=1e-5, atol=1e-6)
+    # float32 softmax sums over 8000 voxels in another order (chunks, thread count): a few
+    # 1e-6 apart on coordinates of about 0.25 (3.7e-6 between the paths and 5.2e-6 from the
+    # float64 reference at one thread); a chunking bug is off by 1e-2 or more.
+    torch.testing.assert_close(streamed, stored, rtol=1e-5, atol=1e-5)
     assert torch.equal(volume, before)
     torch.testing.assert_close(streamed, reference_readout(volume.double(), target).float(),
-                               rtol=1e-5, atol=1e-6)
+                               rtol=1e-5, atol=1e-5)
