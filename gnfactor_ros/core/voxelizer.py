@@ -12,6 +12,9 @@ Semantics (REFERENCE section 1, PerAct's VoxelGrid):
   channel alone says where the scene is.)
 - Dims are (C, X, Y, Z): grid[:, i, j, k] is the voxel with x-index i, y-index j, z-index k.
 
+voxelize_sparse gives the same voxels without the dense grid (SparseVoxels: the occupied cells
+and their 10 channels), which is what the voxelizer node publishes: one point per voxel.
+
 Colour dtypes: uint8 (0..255) -> c / 255 * 2 - 1; floating (float16/32/64, already in [0, 1])
 -> c * 2 - 1. Anything else raises ValueError. An empty cloud gives an all-zero grid and a
 logged warning, not an error: a camera that sees nothing for one frame should not crash a node.
