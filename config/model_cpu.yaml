@@ -68,13 +68,13 @@ heads:
   mlp_hidden: 128
   action_features: local        # rotation/gripper/collision also read the target voxel + proprio
   # true: the instruction also scales and shifts the heads' channels (FiLM, zero-initialized).
-  # Measured in bench/learning_film/ (5000 steps, 80 demos/task, 450 episodes): GNFactor
-  # 24.0% -> 31.3%, PerAct 26.7% -> 29.1%; it gains where the instruction picks between places.
+  # 5000 steps, 80 demos/task, 450 episodes, two trainings each: PerAct 26.7% -> 29.1 / 32.7%,
+  # GNFactor 24.0% -> 31.3 / 25.8% (bench/learning_film/, models/README.md); the shipped pair.
   language_film: true
 loss:
   action_weight: 1.0
-  # The field's share of the gradient into the volume (train_log.csv field_grad_share): 27%
-  # median over the shipped 5000-step run, 8-55% (10th-90th percentile); 0.7% at 0.1.
+  # The field's share of the gradient into the volume (train_log.csv field_grad_share): 36%
+  # median over the shipped 5000-step run, 13-63% (10th-90th percentile); 0.7% at 0.1.
   lambda_recon: 3.0
   lambda_feat: 1.0
   standardize_features: true    # teacher features standardized per channel (checkpoint stats)
