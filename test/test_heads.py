@@ -259,3 +259,20 @@ def test_the_policy_with_language_film_reads_the_instruction_in_the_heads():
         qa_plain = policy.encode_and_act(grid, proprio, a, mask).q.translation
     assert not torch.allclose(qa, qa_plain)
     assert not torch.allclose(qa, qb)
+
+
+def test_language_film_on_the_volume_parts_equals_film_on_their_cat():
+    # The policy passes (v, v_PT) apart; without autograd they are written straight into one
+    # output, with autograd they are cat first: both equal the FiLM of the cat, bit for bit.
+    from gnfactor_ros.model.heads import LanguageFiLM
+    torch.manual_seed(1)
+    film = LanguageFiLM(language_dim=8, channels=7)
+    torch.nn.init.normal_(film.project.weight)
+    v, v_pt = torch.randn(2, 3, 4, 5, 6), torch.randn(2, 4, 4, 5, 6)
+    tokens, mask = torch.randn(2, 5, 8), torch.ones(2, 5, dtype=torch.bool)
+    whole = film(torch.cat([v, v_pt], dim=1), tokens, mask)
+    with torch.no_grad():
+        assert torch.equal(film((v, v_pt), tokens, mask), whole)
+    assert torch.equal(film([v, v_pt], tokens, mask), whole)          # the autograd path
+    with pytest.raises(ValueError, match='6 channels'):
+        film((v, v_pt[:, :3]), tokens, mask)

@@ -105,3 +105,25 @@ def test_a_3x3_output_conv_is_reachable_by_config() -> None:
     encoder = VoxelEncoder(config, in_channels=10)
     assert count_parameters(encoder) == 294_192 + 26 * 8 * 128
     assert encoder(torch.randn(1, 10, 9, 8, 7)).shape == (1, 128, 9, 8, 7)
+
+
+@pytest.mark.parametrize('stride', [1, 2])
+def test_the_onednn_conv_equals_torch_conv3d_at_batch_one(stride: int) -> None:
+    # Batch 1 with few channels is where torch's heuristic picks its slow native kernel and
+    # OneDnnConv3d calls oneDNN instead: same values and gradients, and autocast still casts.
+    from gnfactor_ros.model.unet3d import OneDnnConv3d
+    torch.manual_seed(0)
+    fast = OneDnnConv3d(10, 8, kernel_size=3, stride=stride, padding=1, bias=False)
+    plain = torch.nn.Conv3d(10, 8, kernel_size=3, stride=stride, padding=1, bias=False)
+    plain.load_state_dict(fast.state_dict())
+    x = torch.randn(1, 10, 9, 10, 11)
+    x_fast, x_plain = x.clone().requires_grad_(), x.clone().requires_grad_()
+    y_fast, y_plain = fast(x_fast), plain(x_plain)
+    torch.testing.assert_close(y_fast, y_plain, rtol=1e-4, atol=1e-4)
+    weights = torch.randn_like(y_plain)
+    (y_fast * weights).sum().backward()
+    (y_plain * weights).sum().backward()
+    torch.testing.assert_close(x_fast.grad, x_plain.grad, rtol=1e-4, atol=1e-4)
+    torch.testing.assert_close(fast.weight.grad, plain.weight.grad, rtol=1e-4, atol=1e-3)
+    with torch.autocast('cpu', dtype=torch.bfloat16), torch.no_grad():
+        assert fast(x).dtype == plain(x).dtype == torch.bfloat16

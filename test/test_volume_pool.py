@@ -77,3 +77,22 @@ def test_the_streamed_inference_path_equals_the_stored_one(shape, local, monkeyp
     assert torch.equal(volume, before)
     torch.testing.assert_close(streamed, reference_readout(volume.double(), target).float(),
                                rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize('grad', [False, True])
+def test_a_sharp_peak_reads_out_like_the_float64_softmax(grad):
+    # (u - max) / T far below -87 for all but a few voxels: the exp arguments are clamped at
+    # EXP_FLOOR (a denormal exp costs a microcode assist), which must not change the result.
+    from gnfactor_ros.model.volume_pool import EXP_FLOOR
+    torch.manual_seed(3)
+    volume = torch.randn(2, 4, 9, 10, 11) * 3.0                       # spread / T ~ 1000
+    volume[:, :, 2, 3, 4] = 20.0
+    volume[:, :, 2, 3, 5] = 19.995                                    # a near-tie next to it
+    assert ((volume - volume.amax(dim=(2, 3, 4), keepdim=True)) / SPATIAL_SOFTMAX_TEMPERATURE
+            < EXP_FLOOR).float().mean() > 0.99
+    expected = reference_readout(volume.double(), None)
+    with torch.set_grad_enabled(grad):
+        got = volume_readout(volume.clone().requires_grad_(grad), None,
+                             SPATIAL_SOFTMAX_TEMPERATURE)
+    assert torch.isfinite(got).all()
+    torch.testing.assert_close(got.double(), expected, rtol=1e-5, atol=1e-5)

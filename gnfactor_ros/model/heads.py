@@ -26,6 +26,7 @@ y from axis 3, z from axis 4 of (B, C, X, Y, Z).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
@@ -157,14 +158,36 @@ class LanguageFiLM(nn.Module):
         nn.init.zeros_(self.project.weight)
         nn.init.zeros_(self.project.bias)
 
-    def forward(self, volume: torch.Tensor, lang_tokens: torch.Tensor,
+    def forward(self, volume: torch.Tensor | Sequence[torch.Tensor], lang_tokens: torch.Tensor,
                 lang_mask: torch.Tensor | None) -> torch.Tensor:
-        """volume (B, C, X, Y, Z), lang_tokens (B, L, D), lang_mask (B, L) -> (B, C, X, Y, Z)."""
-        _check_volume('LanguageFiLM volume', volume, 5)
-        pooled = masked_token_mean(lang_tokens.to(volume.dtype), lang_mask)  # (B, D)
+        """volume (B, C, X, Y, Z), or its channel blocks [(B, C_i, X, Y, Z), ...] in channel
+        order; lang_tokens (B, L, D), lang_mask (B, L) -> (B, C, X, Y, Z).
+
+        Without autograd the blocks are written straight into the output (the policy passes
+        v and v_PT): the cat before the FiLM was a second pass over the fused volume and a
+        second fresh allocation (6.3 -> 2.6 ms at 64 x 40^3, 1 thread).
+        """
+        parts = [volume] if isinstance(volume, torch.Tensor) else list(volume)
+        for part in parts:
+            _check_volume('LanguageFiLM volume', part, 5)
+        channels = sum(part.shape[1] for part in parts)
+        if channels != self.channels:
+            raise ValueError(f'LanguageFiLM volume has {channels} channels '
+                             f'({[tuple(p.shape) for p in parts]}); expected {self.channels}')
+        pooled = masked_token_mean(lang_tokens.to(parts[0].dtype), lang_mask)  # (B, D)
         gamma, beta = self.project(pooled).chunk(2, dim=1)                   # (B, C) each
-        return torch.addcmul(beta[:, :, None, None, None], volume,
-                             1.0 + gamma[:, :, None, None, None])
+        scale, shift = (1.0 + gamma)[:, :, None, None, None], beta[:, :, None, None, None]
+        if torch.is_grad_enabled() and (self.project.weight.requires_grad
+                                        or any(part.requires_grad for part in parts)):
+            fused = parts[0] if len(parts) == 1 else torch.cat(parts, dim=1)
+            return torch.addcmul(shift, fused, scale)
+        out = parts[0].new_empty((parts[0].shape[0], channels, *parts[0].shape[2:]))
+        start = 0
+        for part in parts:                                  # out= has no autograd: no_grad only
+            end = start + part.shape[1]
+            torch.addcmul(shift[:, start:end], part, scale[:, start:end], out=out[:, start:end])
+            start = end
+        return out
 
 
 @dataclass(frozen=True)

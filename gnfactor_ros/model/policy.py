@@ -151,9 +151,11 @@ class GNFactorPolicy(nn.Module):
             # fp32 from here: more bf16 flips near-ties (module docstring).
             volume = self.encoder.from_conv0(conv0.float())                # (B, C_v, N, N, N)
         v_pt = self.perceiver(volume, proprio, lang_tokens, lang_mask)     # (B, C_pt, N, N, N)
-        fused = torch.cat([volume, v_pt], dim=1)                           # skip connection
+        # The skip connection: (v, v_PT) side by side, (B, C_v + C_pt, X, Y, Z).
         if self.language_film is not None:
-            fused = self.language_film(fused, lang_tokens, lang_mask)      # (B, C_v + C_pt, ...)
+            fused = self.language_film((volume, v_pt), lang_tokens, lang_mask)
+        else:
+            fused = torch.cat([volume, v_pt], dim=1)
         q = self.heads(fused, proprio, target_index=target_index, voxel_mask=self.keyframe_mask)
         return PolicyOutput(q=q, volume=volume)
 

@@ -35,6 +35,33 @@ from torch import nn
 from gnfactor_ros.model.config import EncoderConfig
 
 
+def onednn_applies(x: torch.Tensor, weight: torch.Tensor) -> bool:
+    """True when a k3 conv of x may go to oneDNN directly: fp32 on a CPU with oneDNN, no
+    autocast (under autocast F.conv3d is the op that gets cast to bf16)."""
+    return (x.device.type == 'cpu' and x.dtype == torch.float32 and weight.dtype == torch.float32
+            and torch.backends.mkldnn.is_available() and torch.backends.mkldnn.enabled
+            and not torch.is_autocast_enabled('cpu'))
+
+
+class OneDnnConv3d(nn.Conv3d):
+    """nn.Conv3d (k3, zero padding) that takes oneDNN's kernel for fp32 on the CPU.
+
+    Why: torch's heuristic (ConvParams::use_mkldnn) sends a batch-1 k3 conv with
+    B * C * X * Y <= 20480 to its native im2col kernel. That is every block of the cpu config
+    at inference (batch 1, 40^3): the 10 -> 8 conv0 took 132 ms there and 11.6 ms in oneDNN, the
+    stride-2 8 -> 16 conv 16.3 vs 1.3 ms (1 thread, bench/RESULTS.md). Training (batch 2) and
+    the paper's 100^3 already get oneDNN from the heuristic, so this only makes batch 1 agree.
+    Not for 1x1 convs: there the native kernel is the faster one (1.0 vs 27 ms at 8 -> 32).
+    """
+
+    def _conv_forward(self, x: torch.Tensor, weight: torch.Tensor,
+                      bias: torch.Tensor | None) -> torch.Tensor:
+        if self.padding_mode == 'zeros' and onednn_applies(x, weight):
+            return torch.mkldnn_convolution(x, weight, bias, self.padding, self.stride,
+                                            self.dilation, self.groups)
+        return super()._conv_forward(x, weight, bias)
+
+
 class ConvBlock3d(nn.Module):
     """Conv3d(k3, pad 1) - BatchNorm3d - LeakyReLU; stride 2 halves each side (ceil)."""
 
@@ -42,8 +69,8 @@ class ConvBlock3d(nn.Module):
                  slope: float = 0.02) -> None:
         super().__init__()
         # No conv bias: the BatchNorm's shift makes it redundant.
-        self.conv = nn.Conv3d(in_channels, out_channels, kernel_size=3, stride=stride, padding=1,
-                              bias=False)
+        self.conv = OneDnnConv3d(in_channels, out_channels, kernel_size=3, stride=stride,
+                                 padding=1, bias=False)
         self.norm = nn.BatchNorm3d(out_channels)
         self.act = nn.LeakyReLU(slope, inplace=True)
 

@@ -14,7 +14,7 @@ Same values as heads.spatial_softmax_3d and torch.amax (a tie in the max sends i
 one of the tied voxels, torch.amax splits it; both are subgradients).
 
 Without autograd (inference), the softmax probabilities are never stored: `_streamed_readout`
-walks the voxels in cache-sized chunks, exp(u - max) / T of a chunk feeds its sums and its
+walks the voxels in cache-sized chunks, exp((u - max) / T) of a chunk feeds its sums and its
 coordinate moments while it is in cache, and E = moments / sums. The same value up to float32
 summation order (test_volume_pool). Why: at the paper's 256 x 100^3 the stored path writes and
 re-reads a 1 GB probability volume several times (the softmax, its division by T, the matmul);
@@ -24,6 +24,21 @@ it was 40% of the paper forward (profile on this machine, issue 15).
 from __future__ import annotations
 
 import torch
+
+
+# exp() arguments are clamped here first. At temperature 0.01, (u - max) / T lies far below
+# -87 for most voxels, where exp's result is a denormal float or underflows to 0, and x86 takes
+# a microcode assist per such element: exp_ on 64 x 8192 values of -200 took 15.8 ms, clamped
+# 0.77 ms (1 thread, bench/RESULTS.md). exp(-80) = 1.8e-35 is still a normal float, and 100^3
+# voxels of it add < 2e-29 to a sum whose largest term is exp(0) = 1.
+EXP_FLOOR = -80.0
+
+
+def _softmax_no_denormals(flat: torch.Tensor, temperature: float) -> torch.Tensor:
+    """softmax(flat / T) over the last dim, with every exp argument >= EXP_FLOOR: (..., N)."""
+    shifted = (flat - flat.amax(dim=-1, keepdim=True)).div_(temperature)
+    probs = shifted.clamp_min_(EXP_FLOOR).exp_()
+    return probs.div_(probs.sum(dim=-1, keepdim=True))
 
 
 def voxel_coordinates(shape: tuple[int, int, int], device: torch.device) -> torch.Tensor:
@@ -43,7 +58,7 @@ class _VolumeReadout(torch.autograd.Function):
         b, c, nx, ny, nz = volume.shape
         flat = volume.reshape(b, c, -1)                                # (B, C, N)
         peak, peak_index = flat.max(dim=2)                             # (B, C) each
-        probs = torch.softmax(flat.float() / temperature, dim=2)       # (B, C, N) fp32
+        probs = _softmax_no_denormals(flat.float(), temperature)       # (B, C, N) fp32
         coords = voxel_coordinates((nx, ny, nz), volume.device)        # (N, 3)
         expected = torch.matmul(probs, coords)                         # (B, C, 3)
         parts = [peak.float(), expected.reshape(b, 3 * c)]
@@ -99,6 +114,7 @@ def _streamed_readout(volume: torch.Tensor, target_index: torch.Tensor | None,
         # A new (B C, n) tensor: u / T - max / T (out of place, the volume stays as it is).
         chunk = torch.add(shift, flat[:, start:start + STREAM_CHUNK].float(),
                           alpha=1.0 / temperature)
+        chunk.clamp_min_(EXP_FLOOR)
         moments.addmm_(chunk.exp_(), coords_one[start:start + STREAM_CHUNK])  # (B C, 4)
     expected = (moments[:, :3] / moments[:, 3:]).reshape(b, c, 3)      # (B, C, 3)
     peak = peak.reshape(b, c)
