@@ -5,6 +5,7 @@ policy:
     model_config: cpu           # must match the checkpoint's grid and the voxelizer's
     device: cpu                 # or cuda when available
     precision: fp32             # fp32 | bf16 (the voxel encoder's first conv; bench/RESULTS.md)
+    translation_decode: voxel_centre   # voxel_centre | local_mean (bench/RESULTS.md)
     trigger: step_request       # step_request | every_frame
     top_k: 20
     torch_threads: 0            # 0 = torch default; with other work on the cores, 1 can be the

@@ -276,3 +276,25 @@ def test_language_film_on_the_volume_parts_equals_film_on_their_cat():
     assert torch.equal(film([v, v_pt], tokens, mask), whole)          # the autograd path
     with pytest.raises(ValueError, match='6 channels'):
         film((v, v_pt[:, :3]), tokens, mask)
+
+
+def test_subvoxel_offset_is_the_local_mean_of_the_q_distribution():
+    from gnfactor_ros.model.heads import subvoxel_offset
+    n = 8
+    axes = torch.arange(n, dtype=torch.float32)
+    x, y, z = torch.meshgrid(axes, axes, axes, indexing='ij')
+
+    def peak(cx: float, cy: float, cz: float) -> torch.Tensor:     # Gaussian log-density
+        return -0.5 * ((x - cx) ** 2 + (y - cy) ** 2 + (z - cz) ** 2)[None]   # (1, N, N, N)
+    index = torch.tensor([[4, 4, 4]])
+    assert torch.allclose(subvoxel_offset(peak(4, 4, 4), index), torch.zeros(1, 3), atol=1e-6)
+    offset = subvoxel_offset(peak(4.3, 4.0, 3.6), index)[0]
+    assert 0.1 < offset[0] < 0.3 and abs(offset[1]) < 1e-6 and -0.4 < offset[2] < -0.1
+    # A neighbour that may not be chosen (-inf) or lies outside the grid weighs nothing.
+    logits = peak(4.3, 4.0, 4.0)
+    logits[0, 5] = float('-inf')
+    assert subvoxel_offset(logits, index)[0, 0] < 0            # never towards the x = 5 layer
+    corner = subvoxel_offset(peak(-0.4, 0.0, 7.4), torch.tensor([[0, 0, 7]]))[0]
+    assert torch.isfinite(corner).all() and corner[0] > 0 and corner[2] < 0  # only inwards
+    batch = torch.cat([peak(4, 4, 4), peak(4.3, 4.0, 3.6)])
+    assert torch.allclose(subvoxel_offset(batch, index.repeat(2, 1))[1], offset)

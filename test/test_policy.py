@@ -150,7 +150,8 @@ def test_official_language_conditioned_field_is_reachable_by_config(cpu_config):
     assert before.shape == (2, config.render.rays_per_step, 3)
 
 
-def test_select_action_picks_only_voxels_the_executor_accepts(cpu_config):
+@pytest.mark.parametrize('decode', ['voxel_centre', 'local_mean'])
+def test_select_action_picks_only_voxels_the_executor_accepts(cpu_config, decode):
     # The cpu scene's keyframe box is the arm's workspace: its floor (z 0.02 m) is a voxel face.
     scene = cpu_config.scene
     mask = scene.keyframe_voxel_mask()
@@ -160,6 +161,7 @@ def test_select_action_picks_only_voxels_the_executor_accepts(cpu_config):
     assert lo[2] + scene.resolution[2] * floor_layer >= scene.keyframe_min[2]
     torch.manual_seed(0)
     policy = GNFactorPolicy(cpu_config).eval()
+    policy.translation_decode = decode      # local_mean: the offset stays among allowed voxels
     with torch.no_grad():   # all logits equal: an unmasked argmax is voxel (0, 0, 0), off the box
         policy.heads.translation.weight.zero_()
         policy.heads.translation.bias.zero_()
@@ -236,3 +238,19 @@ def test_bf16_path_equals_its_reference_composition_and_stays_close_to_fp32(cpu_
         # Only conv0's rounding separates it from fp32: a few bf16 steps (2^-8) at most.
         scale = exact.abs().max()
         assert (ours - exact).abs().max() <= 0.02 * scale, name
+
+
+def test_local_mean_decode_moves_the_keyframe_inside_its_voxel_only(cpu_config):
+    torch.manual_seed(0)
+    policy = GNFactorPolicy(cpu_config).eval()
+    obs = _observation(cpu_config, random_batch(cpu_config, 1, CPU))
+    centre = policy.select_action(obs)
+    policy.translation_decode = 'local_mean'
+    moved = policy.select_action(obs)
+    resolution = np.asarray(cpu_config.scene.resolution)
+    assert np.array_equal(moved.discrete.translation_index, centre.discrete.translation_index)
+    shift = (moved.position - centre.position) / resolution           # voxels, per axis
+    assert np.all(np.abs(shift) < 1.0) and np.abs(shift).max() > 1e-4
+    np.testing.assert_array_equal(moved.quaternion_xyzw, centre.quaternion_xyzw)
+    with pytest.raises(ValueError, match=r"translation_decode='centre'.*local_mean"):
+        policy.translation_decode = 'centre'

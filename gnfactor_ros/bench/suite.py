@@ -160,6 +160,51 @@ def bench_policy(settings: BenchSettings) -> list[Row]:
                         f'the bf16 matmul ({bf16_matmul_gflops:.0f} GFLOP/s); ratio = speed-up; '
                         'agreement: bench precision'))
         rows.append(_inference_readout_row(config, settings))
+        rows += _batch_one_kernel_rows(config, settings)
+    return rows
+
+
+def _batch_one_kernel_rows(config: GNFactorConfig, settings: BenchSettings) -> list[Row]:
+    """The three batch-1 inference kernels the cpu forward was slow in, each against its
+    previous form, interleaved: the first conv (torch's heuristic picks its native kernel
+    there), the read-out's exp on a real volume's spread (denormals), FiLM after a cat."""
+    from gnfactor_ros.model.heads import LanguageFiLM, SPATIAL_SOFTMAX_TEMPERATURE
+    from gnfactor_ros.model.unet3d import OneDnnConv3d
+    from gnfactor_ros.model.volume_pool import _streamed_readout
+    n, device = config.scene.voxel_size, settings.device
+    repeats = settings.slow_repeats if config.name == 'paper' else settings.repeats
+    c_in, c0 = config.scene.grid_channels, config.encoder.channels[0]
+    fast = OneDnnConv3d(c_in, c0, kernel_size=3, padding=1, bias=False).to(device)
+    plain = torch.nn.Conv3d(c_in, c0, kernel_size=3, padding=1, bias=False).to(device)
+    plain.load_state_dict(fast.state_dict())
+    grid = torch.rand(1, c_in, n, n, n, device=device)
+    c_v, c_pt = config.encoder.out_channels, config.perceiver.out_channels
+    # A trained volume's spread: (u - max) / T reaches -1000 and below at T = 0.01.
+    volume = torch.randn(1, c_v + c_pt, n, n, n, device=device) * 3.0
+    target = torch.randint(0, n, (1, 3), device=device)
+    film = LanguageFiLM(config.perceiver.lang_dim, c_v + c_pt).to(device)
+    tokens = torch.randn(1, 4, config.perceiver.lang_dim, device=device)
+    v, v_pt = volume[:, :c_v].contiguous(), volume[:, c_v:].contiguous()
+    with torch.no_grad():
+        cases = [
+            (f'{config.name} first conv (batch 1, {c_in} -> {c0}, {n}^3)',
+             lambda: fast(grid), lambda: plain(grid), 'nn.Conv3d (previous), interleaved',
+             "oneDNN called directly; torch's heuristic picks its native kernel at batch 1"),
+            (f'{config.name} heads read-out on a spread volume (batch 1, {c_v + c_pt} x {n}^3)',
+             lambda: _streamed_readout(volume, target, SPATIAL_SOFTMAX_TEMPERATURE),
+             lambda: _streamed_readout(volume, target, SPATIAL_SOFTMAX_TEMPERATURE,
+                                       exp_floor=float('-inf')),
+             'no exp floor (previous), interleaved', 'exp arguments clamped at -80: no '
+             'denormal results'),
+            (f'{config.name} language FiLM (batch 1, {c_v} + {c_pt} x {n}^3)',
+             lambda: film((v, v_pt), tokens, None),
+             lambda: film(torch.cat([v, v_pt], dim=1), tokens, None),
+             'cat, then FiLM (previous), interleaved', 'the parts written into one output'),
+        ]
+        rows = []
+        for case, current, previous, reference_name, note in cases:
+            now, before = measure_interleaved(current, previous, repeats=repeats)
+            rows.append(Row('policy forward', case, now, reference_name, before, note))
     return rows
 
 

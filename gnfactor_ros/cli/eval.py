@@ -15,7 +15,7 @@ from pathlib import Path
 
 import torch
 
-from gnfactor_ros.model.policy import PRECISIONS
+from gnfactor_ros.model.policy import PRECISIONS, TRANSLATION_DECODES
 from gnfactor_ros.sim.tasks import TASKS, VARIANTS
 
 HELP = ('evaluate a checkpoint closed loop on the simulated cell (per-task success over seeds) '
@@ -48,6 +48,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--device', default='cuda' if torch.cuda.is_available() else 'cpu')
     parser.add_argument('--precision', choices=PRECISIONS, default='fp32',
                         help="network precision (bf16: the encoder's first conv; AMX on CPU)")
+    parser.add_argument('--translation-decode', choices=TRANSLATION_DECODES,
+                        default='voxel_centre',
+                        help="the keyframe inside its voxel: the centre, or moved by the Q "
+                             "distribution's 3x3x3 mean (local_mean)")
     parser.add_argument('--out', type=Path, default=Path('out/eval'), help='output folder')
     parser.add_argument('--no-progress', action='store_true', help='no progress bars')
 
@@ -62,7 +66,8 @@ def run(args: argparse.Namespace) -> int:
     elif args.do_nothing:
         factory, predictor, title = DoNothingPolicy, None, 'do-nothing policy'
     else:
-        predictor = CheckpointPolicy(args.checkpoint, args.device, precision=args.precision)
+        predictor = CheckpointPolicy(args.checkpoint, args.device, precision=args.precision,
+                                     translation_decode=args.translation_decode)
 
         def factory(cell):
             return predictor

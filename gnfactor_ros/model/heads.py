@@ -290,3 +290,27 @@ def top_voxels(translation_logits: torch.Tensor, k: int) -> TopVoxels:
     y = torch.div(flat, nz, rounding_mode='floor') % ny
     z = flat % nz
     return TopVoxels(indices=torch.stack([x, y, z], dim=-1), values=values)  # (B, k, 3)
+
+
+def subvoxel_offset(translation_logits: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """The softmax-weighted mean offset (voxels) of the 3 x 3 x 3 logits around each argmax.
+
+    translation_logits (B, X, Y, Z), -inf where a voxel may not be chosen; index (B, 3) int64,
+    the argmax voxel. Returns (B, 3) float32 in (-1, 1): where in its neighbourhood the Q
+    distribution puts the keyframe. Neighbours outside the grid or at -inf weigh nothing, so
+    the offset never points into a voxel the argmax was not allowed to pick.
+    """
+    _check_volume('translation_logits', translation_logits, 4)
+    b = translation_logits.shape[0]
+    padded = F.pad(translation_logits.float(), (1, 1, 1, 1, 1, 1), value=float('-inf'))
+    batch = torch.arange(b, device=index.device)
+    steps = torch.arange(3, device=index.device)
+    x = index[:, 0, None, None, None] + steps[None, :, None, None]         # (B, 3, 1, 1)
+    y = index[:, 1, None, None, None] + steps[None, None, :, None]         # (B, 1, 3, 1)
+    z = index[:, 2, None, None, None] + steps[None, None, None, :]         # (B, 1, 1, 3)
+    window = padded[batch[:, None, None, None], x, y, z]                   # (B, 3, 3, 3)
+    weights = torch.softmax(window.reshape(b, 27), dim=1).reshape(b, 3, 3, 3)
+    delta = steps.float() - 1.0                                            # (3,) -1, 0, 1
+    return torch.stack([(weights.sum(dim=(2, 3)) * delta).sum(dim=1),
+                        (weights.sum(dim=(1, 3)) * delta).sum(dim=1),
+                        (weights.sum(dim=(1, 2)) * delta).sum(dim=1)], dim=1)  # (B, 3)

@@ -32,8 +32,8 @@ from gnfactor_ros.core.action_coding import ActionCoder, DiscreteAction
 from gnfactor_ros.model.batch import BatchKey, make_proprio, PolicyObservation
 from gnfactor_ros.model.config import GNFactorConfig
 from gnfactor_ros.model.field import NeuralFeatureField
-from gnfactor_ros.model.heads import (LanguageFiLM, masked_token_mean, QHeads, QOutput, top_voxels,
-                                      translation_argmax)
+from gnfactor_ros.model.heads import (LanguageFiLM, masked_token_mean, QHeads, QOutput,
+                                      subvoxel_offset, top_voxels, translation_argmax)
 from gnfactor_ros.model.losses import action_accuracy, action_loss, reconstruction_loss
 from gnfactor_ros.model.perceiver import PerceiverIO
 from gnfactor_ros.model.rays import Rays
@@ -42,6 +42,9 @@ from gnfactor_ros.model.unet3d import VoxelEncoder
 
 # Inference precisions: fp32, or the encoder's first block in bf16 (module docstring).
 PRECISIONS = ('fp32', 'bf16')
+# Where select_action puts the keyframe inside its translation voxel: the voxel's centre
+# (PerAct), or the centre moved by the Q distribution's local mean (heads.subvoxel_offset).
+TRANSLATION_DECODES = ('voxel_centre', 'local_mean')
 
 
 def inference_autocast(device: torch.device, precision: str) -> contextlib.AbstractContextManager:
@@ -113,6 +116,7 @@ class GNFactorPolicy(nn.Module):
         self.action_coder = ActionCoder(scene, rotation_bins=config.heads.rotation_bins)
         self._step = 0
         self._precision = 'fp32'
+        self._translation_decode = 'voxel_centre'
 
     @property
     def precision(self) -> str:
@@ -124,6 +128,18 @@ class GNFactorPolicy(nn.Module):
         if value not in PRECISIONS:
             raise ValueError(f'precision={value!r}: expected one of {PRECISIONS}')
         self._precision = value
+
+    @property
+    def translation_decode(self) -> str:
+        """select_action's position inside the chosen voxel, one of TRANSLATION_DECODES."""
+        return self._translation_decode
+
+    @translation_decode.setter
+    def translation_decode(self, value: str) -> None:
+        if value not in TRANSLATION_DECODES:
+            raise ValueError(f'translation_decode={value!r}: expected one of '
+                             f'{TRANSLATION_DECODES}')
+        self._translation_decode = value
 
     @property
     def device(self) -> torch.device:
@@ -258,19 +274,24 @@ class GNFactorPolicy(nn.Module):
                                                     out.q.gripper, out.q.collision)))
         # Only voxels a keyframe may be sent to compete (the heads read the same argmax).
         translation = q.translation.masked_fill(~self.keyframe_mask, float('-inf'))
+        index = translation_argmax(translation)                             # (1, 3)
         discrete = DiscreteAction(
-            translation_index=translation_argmax(translation)[0].cpu().numpy(),
+            translation_index=index[0].cpu().numpy(),
             rotation_index=q.rotation.argmax(dim=2)[0].cpu().numpy(),
             gripper_open=int(q.gripper.argmax(dim=1)[0]),
             ignore_collision=int(q.collision.argmax(dim=1)[0]))
         action = self.action_coder.decode(discrete)
+        position = action.position
+        if self.translation_decode == 'local_mean':
+            offset = subvoxel_offset(translation, index)[0].cpu().numpy()   # (3,) voxels
+            position = position + offset * np.asarray(self.config.scene.resolution)
         probabilities = torch.softmax(translation.flatten(1), dim=1)        # (1, N^3)
         best = top_voxels(probabilities.reshape(translation.shape), top_k)
         resolution = np.asarray(self.config.scene.resolution)
         centres = np.asarray(self.config.scene.bounds_min) + resolution * (
             best.indices[0].cpu().numpy() + 0.5)                         # (k, 3)
         self._step = step + 1
-        return PredictedKeyframe(position=action.position, quaternion_xyzw=action.quaternion_xyzw,
+        return PredictedKeyframe(position=position, quaternion_xyzw=action.quaternion_xyzw,
                                  gripper_open=action.gripper_open,
                                  ignore_collision=action.ignore_collision, discrete=discrete,
                                  step=step, top_voxel_centres=centres,

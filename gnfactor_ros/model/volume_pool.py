@@ -96,8 +96,10 @@ STREAM_CHUNK = 8192          # voxels per chunk: C x 8192 x 4 B = 8 MB at C = 25
 
 
 def _streamed_readout(volume: torch.Tensor, target_index: torch.Tensor | None,
-                      temperature: float) -> torch.Tensor:
+                      temperature: float, exp_floor: float = EXP_FLOOR) -> torch.Tensor:
     """The forward of _VolumeReadout without storing the probabilities (no autograd).
+
+    exp_floor: the clamp before exp (EXP_FLOOR; -inf = none, the bench's previous path).
 
     Three ops a chunk (few: on a loaded 2-core machine every parallel op waits for its second
     thread): (u / T - max / T), exp in place, and one GEMM against [c, 1] that accumulates the
@@ -114,7 +116,7 @@ def _streamed_readout(volume: torch.Tensor, target_index: torch.Tensor | None,
         # A new (B C, n) tensor: u / T - max / T (out of place, the volume stays as it is).
         chunk = torch.add(shift, flat[:, start:start + STREAM_CHUNK].float(),
                           alpha=1.0 / temperature)
-        chunk.clamp_min_(EXP_FLOOR)
+        chunk.clamp_min_(exp_floor)
         moments.addmm_(chunk.exp_(), coords_one[start:start + STREAM_CHUNK])  # (B C, 4)
     expected = (moments[:, :3] / moments[:, 3:]).reshape(b, c, 3)      # (B, C, 3)
     peak = peak.reshape(b, c)

@@ -41,7 +41,8 @@ from gnfactor_ros.data.clouds import cloud_to_grid, scene_difference
 from gnfactor_ros.model.checkpoint import CheckpointError, load_checkpoint, read_checkpoint
 from gnfactor_ros.paths import resolve_package_path
 from gnfactor_ros.model.config import GNFactorConfig, load_config
-from gnfactor_ros.model.policy import GNFactorPolicy, PRECISIONS, PredictedKeyframe
+from gnfactor_ros.model.policy import (GNFactorPolicy, PRECISIONS, PredictedKeyframe,
+                                       TRANSLATION_DECODES)
 from gnfactor_ros.suite.health import Health
 from gnfactor_ros.suite.keyframe_pipeline import (GridToKeyframe, InstructionEncoder,
                                                   language_encoder)
@@ -60,9 +61,11 @@ class PolicyConfig:
                             "shipped models/cpu/gnfactor.pt; '' = UNTRAINED random weights)")
     model_config: str = param("model config ('cpu', 'paper' or a path): scene of the grids")
     device: str = param("torch device: 'cpu' or 'cuda' (when available)")
-    precision: str = param("network precision: 'fp32' or 'bf16' (the voxel encoder's UNet "
-                           "blocks under bf16 autocast, AMX on CPUs that have it, the rest "
+    precision: str = param("network precision: 'fp32' or 'bf16' (the voxel encoder's first "
+                           "conv under bf16 autocast, AMX on CPUs that have it, the rest "
                            "fp32; `gnfactor bench precision`: agreement and speed)")
+    translation_decode: str = param("the keyframe inside its voxel: 'voxel_centre' (PerAct) or "
+                                    "'local_mean' (moved by the Q distribution's 3x3x3 mean)")
     trigger: str = param("'step_request' (answer StepRequests) or 'every_frame'")
     top_k: int = param('translation voxels shown as Q-map markers')
     torch_threads: int = param('torch intra-op threads (0 = torch default)')
@@ -77,6 +80,9 @@ class PolicyConfig:
             raise ValueError(f'trigger={self.trigger!r}: expected one of {TRIGGERS}')
         if self.precision not in PRECISIONS:
             raise ValueError(f'precision={self.precision!r}: expected one of {PRECISIONS}')
+        if self.translation_decode not in TRANSLATION_DECODES:
+            raise ValueError(f'translation_decode={self.translation_decode!r}: expected one of '
+                             f'{TRANSLATION_DECODES}')
         if self.device.split(':')[0] not in ('cpu', 'cuda'):
             raise ValueError(f"device={self.device!r}: expected 'cpu' or 'cuda[:n]'")
         if self.top_k < 1 or self.torch_threads < 0 or not self.process_period_s > 0:
@@ -161,6 +167,7 @@ class PolicyRunner:
                 torch.set_num_threads(config.torch_threads)
             self.policy, self.untrained = build_policy(config, self.device)
             self.policy.precision = config.precision
+            self.policy.translation_decode = config.translation_decode
             self.model = self.policy.config
             n = self.model.scene.voxel_size
             if config.top_k > n ** 3:

@@ -102,7 +102,7 @@ class CheckpointPolicy:
 
     def __init__(self, checkpoint: str | Path | GNFactorPolicy,
                  device: str | torch.device = 'cpu', *, camera: str = 'front',
-                 precision: str = 'fp32') -> None:
+                 precision: str = 'fp32', translation_decode: str = 'voxel_centre') -> None:
         self.device = torch.device(device)
         if isinstance(checkpoint, GNFactorPolicy):
             self.policy, self.described = checkpoint.to(self.device).eval(), 'in-memory policy'
@@ -111,6 +111,7 @@ class CheckpointPolicy:
             self.policy, info = load_checkpoint(checkpoint, device=self.device)
             self.described = f'checkpoint {checkpoint} (step {info.step})'
         self.policy.precision = precision              # validated by the policy
+        self.policy.translation_decode = translation_decode
         self.config = self.policy.config
         self.camera = camera
         perceiver = self.config.perceiver
