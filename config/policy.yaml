@@ -6,6 +6,8 @@ policy:
     device: cpu                 # or cuda when available
     precision: fp32             # fp32 | bf16 (the voxel encoder's first conv; bench/RESULTS.md)
     translation_decode: voxel_centre   # voxel_centre | local_mean (bench/RESULTS.md)
+    gripper_clearance: true     # send the best rotation whose gripper clears the table
+    motion_config: xarm7        # the executor's: gripper boxes, TCP offset, table height
     trigger: step_request       # step_request | every_frame
     top_k: 20
     torch_threads: 0            # 0 = torch default; with other work on the cores, 1 can be the

@@ -298,3 +298,25 @@ def test_subvoxel_offset_is_the_local_mean_of_the_q_distribution():
     assert torch.isfinite(corner).all() and corner[0] > 0 and corner[2] < 0  # only inwards
     batch = torch.cat([peak(4, 4, 4), peak(4.3, 4.0, 3.6)])
     assert torch.allclose(subvoxel_offset(batch, index.repeat(2, 1))[1], offset)
+
+
+def test_rotation_candidates_rank_whole_rotations_by_their_joint_log_probability():
+    from gnfactor_ros.model.heads import rotation_candidates
+    torch.manual_seed(3)
+    logits = torch.randn(2, 3, 72) * 3.0
+    indices, log_p = rotation_candidates(logits, 3)
+    assert indices.shape == (2, 27, 3) and log_p.shape == (2, 27)
+    assert torch.equal(indices[:, 0], logits.argmax(dim=2))             # the argmax first
+    assert bool((log_p[:, :-1] >= log_p[:, 1:]).all())                  # best first
+    per_axis = torch.log_softmax(logits, dim=2)
+    for b in range(2):                                                 # brute force
+        top = per_axis[b].topk(3, dim=1).indices                        # (3, 3)
+        combos = {(int(x), int(y), int(z)) for x in top[0] for y in top[1] for z in top[2]}
+        assert {tuple(i) for i in indices[b].tolist()} == combos
+        expected = per_axis[b, 0, indices[b, :, 0]] + per_axis[b, 1, indices[b, :, 1]] \
+            + per_axis[b, 2, indices[b, :, 2]]
+        torch.testing.assert_close(log_p[b], expected)
+    with pytest.raises(ValueError, match=r'per_axis=73'):
+        rotation_candidates(logits, 73)
+    with pytest.raises(ValueError, match=r'shape \(2, 72\)'):
+        rotation_candidates(logits[:, 0], 3)

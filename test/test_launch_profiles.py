@@ -45,6 +45,8 @@ def test_overrides_apply_and_bad_ones_name_the_problem():
     ('sim', 'linear_motion_executor.model_config=paper',
      r"model_config differs between voxelizer='cpu', policy='cpu', "
      r"linear_motion_executor='paper'"),
+    ('sim', 'policy.motion_config=my_arm',
+     r"motion_config differs between policy='my_arm', linear_motion_executor='xarm7'"),
     ('real', 'linear_motion_executor.monitor_hz=0', r'monitor_hz=0.0: expected > 0'),
     ('replay', 'bag_play.rate=fast', r"rate='fast': expected float"),
     ('replay', 'policy.top_k=[1,', r"--set 'policy.top_k=\[1,': value '\[1,' is not valid YAML"),

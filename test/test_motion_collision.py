@@ -155,3 +155,31 @@ def test_the_gripper_boxes_contain_the_simulated_gripper_at_any_opening(planner)
             assert np.all(local <= np.array(box.box_max) + 1e-9), (name, opening, local)
             checked += 1
         assert checked == 4                                  # adaptor, palm, two pads
+
+
+def test_gripper_clearance_from_the_tcp_pose_equals_the_planners_gripper_check(planner):
+    """The policy's pose-only check (motion/gripper_clearance.py) is the planner's gripper
+    clearance at the joints that reach the pose, for random arm configurations, and its sign
+    says which target poses the planner refuses."""
+    from gnfactor_ros.motion.gripper_clearance import GripperClearance
+
+    clearance = GripperClearance.from_motion_config(planner.config)
+    model, parts = planner.model, planner.collision.parts
+    gripper = [j for j, p in enumerate(parts) if p.name in ('gripper_body', 'fingers')]
+    margins = np.array([parts[j].margin for j in gripper])
+    rng = np.random.default_rng(7)
+    qs = rng.uniform(model.lower, model.upper, size=(60, 7))
+    low, _ = planner.collision.clearances(qs)                          # (60, P)
+    expected = (low[:, gripper] - planner.config.collision.table_z - margins).min(axis=1)
+    poses = [model.fk(q) for q in qs]
+    got = clearance.clearance(np.array([p.position for p in poses]),
+                              np.array([p.quaternion for p in poses]))
+    np.testing.assert_allclose(got, expected, atol=1e-9)
+    assert (got < 0).any() and (got > 0).any()                         # both sides sampled
+    # Down at 3.2 cm (the cpu grid's lowest keyframe voxel): the fingertips 1.4 cm above the
+    # table; tilted 60 degrees about x at the same height, a finger corner is in it.
+    tilted = pin.Quaternion(pin.utils.rpyToMatrix(np.pi + np.pi / 3, 0.0, 0.0)).coeffs()
+    both = clearance.clearance(np.array([[0.4, 0.0, 0.032]] * 2), np.array([DOWN, tilted]))
+    assert both[0] == pytest.approx(0.014, abs=1e-9) and both[1] < 0
+    with pytest.raises(ValueError, match=r'positions shape \(3,\)'):
+        clearance.clearance(np.zeros(3), np.zeros((1, 4)))

@@ -254,3 +254,69 @@ def test_local_mean_decode_moves_the_keyframe_inside_its_voxel_only(cpu_config):
     np.testing.assert_array_equal(moved.quaternion_xyzw, centre.quaternion_xyzw)
     with pytest.raises(ValueError, match=r"translation_decode='centre'.*local_mean"):
         policy.translation_decode = 'centre'
+
+
+def test_a_rotation_whose_gripper_would_enter_the_table_gives_way_to_the_next_best(cpu_config):
+    from gnfactor_ros.core.action_coding import DiscreteAction
+    from gnfactor_ros.motion.config import load_motion_config
+    from gnfactor_ros.motion.gripper_clearance import GripperClearance
+
+    policy = GNFactorPolicy(cpu_config).eval()
+    policy.gripper_clearance = GripperClearance.from_motion_config(
+        load_motion_config('xarm7')).clearance
+    coder = policy.action_coder
+    # Euler x 120 deg (bin 60) is the gripper tilted 60 deg off pointing down (x 180 = bin 0).
+    logits = torch.zeros(1, 3, coder.rotation_bins)
+    logits[0, 0, 60], logits[0, 0, 0] = 5.0, 4.0
+    logits[0, 1, 36] = logits[0, 2, 36] = 5.0                         # y, z: 0 deg
+    low = DiscreteAction(translation_index=np.array([20, 20, 4]),     # z 0.032 m, the floor
+                         rotation_index=np.array([60, 36, 36]), gripper_open=1,
+                         ignore_collision=0)
+    position = coder.decode(low).position
+    chosen, quaternion, rank, clearance = policy._clear_rotation(logits, low, position)
+    assert chosen.rotation_index.tolist() == [0, 36, 36] and rank > 0 and clearance >= 0
+    np.testing.assert_allclose(quaternion, coder.decode(chosen).quaternion_xyzw)
+    assert policy.gripper_clearance(position[None], coder.decode(low).quaternion_xyzw[None]) < 0
+    # High above the table the tilted argmax clears: it is sent as it is.
+    high = dataclasses.replace(low, translation_index=np.array([20, 20, 30]))
+    same, _, rank, clearance = policy._clear_rotation(logits, high, coder.decode(high).position)
+    assert same.rotation_index.tolist() == [60, 36, 36] and rank == 0 and clearance > 0
+    # When no candidate clears, the argmax goes (and the planner refuses it, naming why).
+    policy.gripper_clearance = lambda p, q: np.full(len(p), -0.01)
+    kept, _, rank, clearance = policy._clear_rotation(logits, low, position)
+    assert kept.rotation_index.tolist() == [60, 36, 36] and rank == 0 and clearance == -0.01
+
+
+def test_select_action_reports_the_clearance_of_what_it_sends(cpu_config):
+    from gnfactor_ros.model.heads import rotation_candidates
+
+    torch.manual_seed(0)
+    policy = GNFactorPolicy(cpu_config).eval()
+    obs = _observation(cpu_config, random_batch(cpu_config, 1, CPU))
+    plain = policy.select_action(obs)
+    assert plain.rotation_rank == 0 and plain.gripper_clearance_m is None
+    seen = []
+
+    def only_the_sixth(positions, quaternions):     # of the candidates, only rank 5 clears
+        seen.append(len(positions))
+        return np.where(np.arange(len(positions)) == 5, 0.01, -0.01)
+
+    policy.gripper_clearance = only_the_sixth
+    checked = policy.select_action(obs)
+    assert seen == [64]                                               # 4 bins per axis
+    assert checked.rotation_rank == 5 and checked.gripper_clearance_m == 0.01
+    np.testing.assert_array_equal(checked.position, plain.position)
+    np.testing.assert_array_equal(checked.discrete.translation_index,
+                                  plain.discrete.translation_index)
+    with torch.no_grad():
+        out = policy.encode_and_act(obs.grid[None], *_proprio_and_tokens(cpu_config, obs))
+    indices, _ = rotation_candidates(out.q.rotation, 4)
+    assert indices[0, 0].tolist() == plain.discrete.rotation_index.tolist()
+    assert indices[0, 5].tolist() == checked.discrete.rotation_index.tolist()
+
+
+def _proprio_and_tokens(config, obs):
+    from gnfactor_ros.model.batch import make_proprio
+    proprio = make_proprio(obs.gripper_open, obs.finger_positions, obs.step,
+                           config.episode_keyframes)
+    return proprio[None], obs.lang_tokens[None], obs.lang_mask[None]

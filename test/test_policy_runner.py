@@ -324,3 +324,28 @@ def test_an_instruction_the_checkpoint_was_not_trained_on_is_rejected(tmp_path, 
                            language=language)
     lenient.on_instruction(messages.string('open the top drawer'))
     assert lenient.instruction == 'open the top drawer'
+
+
+def test_the_gripper_clearance_check_is_the_executors_and_its_replacements_are_counted(
+        runner_factory):
+    runner = runner_factory()                        # config/policy.yaml: the check is on
+    check = runner.policy.gripper_clearance
+    assert check is not None
+    down = np.array([[1.0, 0.0, 0.0, 0.0]])         # pointing down, fingertips 1.8 cm below
+    assert check(np.array([[0.4, 0.0, 0.05]]), down)[0] == pytest.approx(0.032)
+    runner.policy.gripper_clearance = lambda p, q: np.where(np.arange(len(p)) == 2, 0.01, -0.01)
+    runner.on_instruction(messages.string('push the red button'))
+    runner.on_gripper(_gripper())
+    runner.on_step_request(StepRequest(0, 0, 0).to_msg())
+    runner.on_grid(_grid_msg(10))
+    out = runner.step(20)
+    assert out.prediction.rotation_rank == 2
+    assert runner.health.counts['rotations_replaced_to_clear_the_table'] == 1
+    runner.policy.gripper_clearance = lambda p, q: np.full(len(p), -0.01)   # nothing clears
+    runner.on_step_request(StepRequest(0, 1, 30).to_msg())
+    runner.on_grid(_grid_msg(40))
+    assert runner.step(50).prediction.rotation_rank == 0
+    assert runner.health.counts['keyframes_whose_gripper_enters_the_table'] == 1
+    assert runner_factory(gripper_clearance=False).policy.gripper_clearance is None
+    with pytest.raises(PolicyStartupError, match="motion config 'no_such_arm' not found"):
+        PolicyRunner(_config(motion_config='no_such_arm'))

@@ -52,6 +52,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         default='voxel_centre',
                         help="the keyframe inside its voxel: the centre, or moved by the Q "
                              "distribution's 3x3x3 mean (local_mean)")
+    parser.add_argument('--gripper-clearance', action=argparse.BooleanOptionalAction,
+                        default=True,
+                        help='send the most likely rotation whose gripper clears the table, '
+                             'not an argmax the planner would refuse at every remaining step')
     parser.add_argument('--out', type=Path, default=Path('out/eval'), help='output folder')
     parser.add_argument('--no-progress', action='store_true', help='no progress bars')
 
@@ -67,7 +71,8 @@ def run(args: argparse.Namespace) -> int:
         factory, predictor, title = DoNothingPolicy, None, 'do-nothing policy'
     else:
         predictor = CheckpointPolicy(args.checkpoint, args.device, precision=args.precision,
-                                     translation_decode=args.translation_decode)
+                                     translation_decode=args.translation_decode,
+                                     gripper_clearance=args.gripper_clearance)
 
         def factory(cell):
             return predictor

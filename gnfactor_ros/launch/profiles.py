@@ -34,6 +34,9 @@ from gnfactor_ros.core.params import load_node_config
 PROFILES = ('replay', 'sim', 'real')
 # The nodes that read the scene (N, bounds, keyframe box) from their model_config: one scene.
 SCENE_NODES = ('voxelizer', 'policy', 'linear_motion_executor')
+# The nodes that read the arm's geometry (gripper boxes, TCP offset, table) from their
+# motion_config: the policy's clearance check must be the executor's.
+MOTION_NODES = ('policy', 'linear_motion_executor')
 
 
 @dataclass(frozen=True)
@@ -92,6 +95,7 @@ def validate_profile(profile: Profile) -> None:
     node will build it; the first bad one raises ValueError naming the node and parameter."""
     from gnfactor_ros.suite.node_docs import config_class      # imports the nodes' logic
     scene_of: dict[str, str] = {}
+    motion_of: dict[str, str] = {}
     for node, params in profile.nodes.items():
         try:
             config = load_node_config(config_class(node), node, params)
@@ -99,7 +103,13 @@ def validate_profile(profile: Profile) -> None:
             raise ValueError(f'profile {profile.name!r}, node {node}: {error}') from None
         if node in SCENE_NODES:
             scene_of[node] = config.model_config
+        if node in MOTION_NODES:
+            motion_of[node] = config.motion_config
     if len(set(scene_of.values())) > 1:
         raise ValueError(f'profile {profile.name!r}: model_config differs between '
                          f'{", ".join(f"{n}={v!r}" for n, v in scene_of.items())}: expected '
                          'one (the voxel scene and the keyframe box come from it)')
+    if len(set(motion_of.values())) > 1:
+        raise ValueError(f'profile {profile.name!r}: motion_config differs between '
+                         f'{", ".join(f"{n}={v!r}" for n, v in motion_of.items())}: expected '
+                         "one (the policy checks the executor's gripper against the table)")

@@ -314,3 +314,28 @@ def subvoxel_offset(translation_logits: torch.Tensor, index: torch.Tensor) -> to
     return torch.stack([(weights.sum(dim=(2, 3)) * delta).sum(dim=1),
                         (weights.sum(dim=(1, 3)) * delta).sum(dim=1),
                         (weights.sum(dim=(1, 2)) * delta).sum(dim=1)], dim=1)  # (B, 3)
+
+
+def rotation_candidates(rotation_logits: torch.Tensor,
+                        per_axis: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The per_axis ** 3 most likely rotations of the factorized rotation head, best first.
+
+    rotation_logits (B, 3, bins), one softmax per Euler axis. Returns indices (B, K, 3) int64
+    and their joint log-probabilities (B, K), K = per_axis ** 3, sorted descending; the first
+    is the per-axis argmax. The heads are trained as independent softmaxes, so the sum of the
+    three log-probabilities is the model's own ranking of a whole rotation.
+    """
+    shape = tuple(rotation_logits.shape)
+    if len(shape) != 3 or shape[1] != 3 or not 1 <= per_axis <= shape[2]:
+        raise ValueError(f'rotation_logits shape {shape}, per_axis={per_axis}: expected '
+                         '(B, 3, bins) and 1 <= per_axis <= bins')
+    b = shape[0]
+    log_p, index = torch.log_softmax(rotation_logits.float(), dim=2).topk(per_axis, dim=2)
+    joint = (log_p[:, 0, :, None, None] + log_p[:, 1, None, :, None]
+             + log_p[:, 2, None, None, :]).reshape(b, -1)                   # (B, K)
+    grid = torch.stack(torch.meshgrid(*(torch.arange(per_axis, device=index.device),) * 3,
+                                      indexing='ij'), dim=-1).reshape(-1, 3)  # (K, 3)
+    combos = torch.stack([index[:, axis, grid[:, axis]] for axis in range(3)], dim=-1)
+    order = joint.argsort(dim=1, descending=True, stable=True)              # (B, K)
+    return (combos.gather(1, order[..., None].expand(-1, -1, 3)),           # (B, K, 3)
+            joint.gather(1, order))

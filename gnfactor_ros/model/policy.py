@@ -22,18 +22,22 @@ paper config (100^3) conv0 is a small share of the forward and bf16 is about fp3
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 import torch
 from torch import nn
 
+from gnfactor_ros.core import rotation
 from gnfactor_ros.core.action_coding import ActionCoder, DiscreteAction
 from gnfactor_ros.model.batch import BatchKey, make_proprio, PolicyObservation
 from gnfactor_ros.model.config import GNFactorConfig
 from gnfactor_ros.model.field import NeuralFeatureField
 from gnfactor_ros.model.heads import (LanguageFiLM, masked_token_mean, QHeads, QOutput,
-                                      subvoxel_offset, top_voxels, translation_argmax)
+                                      rotation_candidates, subvoxel_offset, top_voxels,
+                                      translation_argmax)
 from gnfactor_ros.model.losses import action_accuracy, action_loss, reconstruction_loss
 from gnfactor_ros.model.perceiver import PerceiverIO
 from gnfactor_ros.model.rays import Rays
@@ -45,6 +49,12 @@ PRECISIONS = ('fp32', 'bf16')
 # Where select_action puts the keyframe inside its translation voxel: the voxel's centre
 # (PerAct), or the centre moved by the Q distribution's local mean (heads.subvoxel_offset).
 TRANSLATION_DECODES = ('voxel_centre', 'local_mean')
+# With a gripper clearance check set, the rotations select_action may send instead of a
+# per-axis argmax whose gripper would enter the table: the best 4 bins of each axis, 64 in all.
+ROTATION_CANDIDATES_PER_AXIS = 4
+# The clearance check: TCP positions (K, 3) and quaternions (K, 4) -> (K,) metres, < 0 refused
+# (motion.gripper_clearance.GripperClearance.clearance).
+ClearanceCheck = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
 def inference_autocast(device: torch.device, precision: str) -> contextlib.AbstractContextManager:
@@ -76,6 +86,8 @@ class PredictedKeyframe:
     step: int                             # the keyframe step this prediction belongs to
     top_voxel_centres: np.ndarray         # (k, 3) centres of the best translation voxels
     top_voxel_scores: np.ndarray          # (k,) their softmax probabilities
+    rotation_rank: int = 0                # the sent rotation's rank among the candidates
+    gripper_clearance_m: float | None = None   # of the sent pose, when a check is set
 
 
 class GNFactorPolicy(nn.Module):
@@ -117,6 +129,9 @@ class GNFactorPolicy(nn.Module):
         self._step = 0
         self._precision = 'fp32'
         self._translation_decode = 'voxel_centre'
+        # None: send the argmax rotation as it is (training, offline metrics); a check: the most
+        # likely rotation whose gripper clears the table (select_action).
+        self.gripper_clearance: ClearanceCheck | None = None
 
     @property
     def precision(self) -> str:
@@ -285,17 +300,43 @@ class GNFactorPolicy(nn.Module):
         if self.translation_decode == 'local_mean':
             offset = subvoxel_offset(translation, index)[0].cpu().numpy()   # (3,) voxels
             position = position + offset * np.asarray(self.config.scene.resolution)
+        quaternion, rank, clearance = action.quaternion_xyzw, 0, None
+        if self.gripper_clearance is not None:
+            discrete, quaternion, rank, clearance = self._clear_rotation(
+                q.rotation, discrete, position)
         probabilities = torch.softmax(translation.flatten(1), dim=1)        # (1, N^3)
         best = top_voxels(probabilities.reshape(translation.shape), top_k)
         resolution = np.asarray(self.config.scene.resolution)
         centres = np.asarray(self.config.scene.bounds_min) + resolution * (
             best.indices[0].cpu().numpy() + 0.5)                         # (k, 3)
         self._step = step + 1
-        return PredictedKeyframe(position=position, quaternion_xyzw=action.quaternion_xyzw,
+        return PredictedKeyframe(position=position, quaternion_xyzw=quaternion,
                                  gripper_open=action.gripper_open,
                                  ignore_collision=action.ignore_collision, discrete=discrete,
                                  step=step, top_voxel_centres=centres,
-                                 top_voxel_scores=best.values[0].cpu().numpy())
+                                 top_voxel_scores=best.values[0].cpu().numpy(),
+                                 rotation_rank=rank, gripper_clearance_m=clearance)
+
+    def _clear_rotation(self, rotation_logits: torch.Tensor, discrete: DiscreteAction,
+                        position: np.ndarray) -> tuple[DiscreteAction, np.ndarray, int, float]:
+        """The most likely candidate rotation (1, 3, bins) whose gripper clears the table at
+        `position`, as (discrete action, quaternion (4,), its rank, its clearance); the argmax
+        (rank 0) when it clears or when none does (the planner then refuses it, as without a
+        check). Why: a refused keyframe leaves the scene as it was, so the argmax would come
+        back, and be refused, at every remaining step."""
+        indices, _ = rotation_candidates(rotation_logits, ROTATION_CANDIDATES_PER_AXIS)
+        indices = indices[0].cpu().numpy()                                  # (K, 3)
+        euler = indices * self.action_coder.rotation_resolution - 180.0     # (K, 3) degrees
+        quaternions = rotation.euler_xyz_to_quaternion(euler, degrees=True)  # (K, 4)
+        clearances = np.asarray(self.gripper_clearance(
+            np.repeat(position[None], len(indices), axis=0), quaternions), dtype=np.float64)
+        clear = np.flatnonzero(clearances >= 0.0)
+        if not clear.size or clear[0] == 0:
+            return discrete, self.action_coder.decode(discrete).quaternion_xyzw, 0, \
+                float(clearances[0])
+        rank = int(clear[0])
+        chosen = dataclasses.replace(discrete, rotation_index=indices[rank].copy())
+        return chosen, quaternions[rank], rank, float(clearances[rank])
 
 
 def field_gradient_share(action_term: torch.Tensor, recon_term: torch.Tensor,

@@ -43,6 +43,8 @@ from gnfactor_ros.paths import resolve_package_path
 from gnfactor_ros.model.config import GNFactorConfig, load_config
 from gnfactor_ros.model.policy import (GNFactorPolicy, PRECISIONS, PredictedKeyframe,
                                        TRANSLATION_DECODES)
+from gnfactor_ros.motion.config import load_motion_config
+from gnfactor_ros.motion.gripper_clearance import GripperClearance
 from gnfactor_ros.suite.health import Health
 from gnfactor_ros.suite.keyframe_pipeline import (GridToKeyframe, InstructionEncoder,
                                                   language_encoder)
@@ -66,6 +68,11 @@ class PolicyConfig:
                            "fp32; `gnfactor bench precision`: agreement and speed)")
     translation_decode: str = param("the keyframe inside its voxel: 'voxel_centre' (PerAct) or "
                                     "'local_mean' (moved by the Q distribution's 3x3x3 mean)")
+    gripper_clearance: bool = param("send the most likely rotation whose gripper clears the "
+                                    "table (motion_config's gripper boxes), not an argmax the "
+                                    "executor would refuse at every remaining step")
+    motion_config: str = param("the executor's motion config (config/ name or YAML path): "
+                               "gripper boxes, TCP offset, table height")
     trigger: str = param("'step_request' (answer StepRequests) or 'every_frame'")
     top_k: int = param('translation voxels shown as Q-map markers')
     torch_threads: int = param('torch intra-op threads (0 = torch default)')
@@ -168,6 +175,9 @@ class PolicyRunner:
             self.policy, self.untrained = build_policy(config, self.device)
             self.policy.precision = config.precision
             self.policy.translation_decode = config.translation_decode
+            if config.gripper_clearance:
+                self.policy.gripper_clearance = GripperClearance.from_motion_config(
+                    load_motion_config(config.motion_config)).clearance
             self.model = self.policy.config
             n = self.model.scene.voxel_size
             if config.top_k > n ** 3:
@@ -346,6 +356,10 @@ class PolicyRunner:
         self.health.latency('end_to_end', max(0, now_ns - stamp) / 1e9
                             + time.perf_counter() - start)
         self.health.count('keyframes')
+        if prediction.rotation_rank > 0:
+            self.health.count('rotations_replaced_to_clear_the_table')
+        elif (prediction.gripper_clearance_m or 0.0) < 0:
+            self.health.count('keyframes_whose_gripper_enters_the_table')
         if self.untrained:
             self.health.count('untrained_predictions')
         keyframe = KeyframeCommand(

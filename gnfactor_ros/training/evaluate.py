@@ -102,7 +102,11 @@ class CheckpointPolicy:
 
     def __init__(self, checkpoint: str | Path | GNFactorPolicy,
                  device: str | torch.device = 'cpu', *, camera: str = 'front',
-                 precision: str = 'fp32', translation_decode: str = 'voxel_centre') -> None:
+                 precision: str = 'fp32', translation_decode: str = 'voxel_centre',
+                 gripper_clearance: bool = True) -> None:
+        """gripper_clearance: send the most likely rotation whose gripper clears the table
+        (the cell's default motion config, config/xarm7.yaml), not an argmax the planner
+        refuses at every remaining step (model/policy.py, motion/gripper_clearance.py)."""
         self.device = torch.device(device)
         if isinstance(checkpoint, GNFactorPolicy):
             self.policy, self.described = checkpoint.to(self.device).eval(), 'in-memory policy'
@@ -112,6 +116,12 @@ class CheckpointPolicy:
             self.described = f'checkpoint {checkpoint} (step {info.step})'
         self.policy.precision = precision              # validated by the policy
         self.policy.translation_decode = translation_decode
+        self.policy.gripper_clearance = None
+        if gripper_clearance:
+            from gnfactor_ros.motion.config import load_motion_config
+            from gnfactor_ros.motion.gripper_clearance import GripperClearance
+            self.policy.gripper_clearance = GripperClearance.from_motion_config(
+                load_motion_config('xarm7')).clearance
         self.config = self.policy.config
         self.camera = camera
         perceiver = self.config.perceiver
