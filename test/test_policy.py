@@ -256,7 +256,7 @@ def test_local_mean_decode_moves_the_keyframe_inside_its_voxel_only(cpu_config):
         policy.translation_decode = 'centre'
 
 
-def test_a_rotation_whose_gripper_would_enter_the_table_gives_way_to_the_next_best(cpu_config):
+def test_a_keyframe_whose_gripper_would_enter_the_table_gives_way_to_the_next_best(cpu_config):
     from gnfactor_ros.core.action_coding import DiscreteAction
     from gnfactor_ros.motion.config import load_motion_config
     from gnfactor_ros.motion.gripper_clearance import GripperClearance
@@ -264,27 +264,70 @@ def test_a_rotation_whose_gripper_would_enter_the_table_gives_way_to_the_next_be
     policy = GNFactorPolicy(cpu_config).eval()
     policy.gripper_clearance = GripperClearance.from_motion_config(
         load_motion_config('xarm7')).clearance
-    coder = policy.action_coder
-    # Euler x 120 deg (bin 60) is the gripper tilted 60 deg off pointing down (x 180 = bin 0).
-    logits = torch.zeros(1, 3, coder.rotation_bins)
-    logits[0, 0, 60], logits[0, 0, 0] = 5.0, 4.0
-    logits[0, 1, 36] = logits[0, 2, 36] = 5.0                         # y, z: 0 deg
-    low = DiscreteAction(translation_index=np.array([20, 20, 4]),     # z 0.032 m, the floor
-                         rotation_index=np.array([60, 36, 36]), gripper_open=1,
-                         ignore_collision=0)
-    position = coder.decode(low).position
-    chosen, quaternion, rank, clearance = policy._clear_rotation(logits, low, position)
-    assert chosen.rotation_index.tolist() == [0, 36, 36] and rank > 0 and clearance >= 0
+    coder, n = policy.action_coder, cpu_config.scene.voxel_size
+    # A drawer-handle grip: approach level, fingers opening up and down (Euler x 90 deg, bin
+    # 54); the gripper body reaches 5.8 cm + its 1 cm margin below the TCP. The rotation head is
+    # sure of it (10 nats over any other bin); the translation puts voxel z 5 (4.25 cm) first,
+    # then z 6 (5.75 cm, the body still in the margin), then z 7 (7.25 cm) 1 nat behind; far
+    # away, a voxel more likely than z 7 that would clear too, but is not where the policy aims.
+    rotation_logits = torch.zeros(1, 3, coder.rotation_bins)
+    rotation_logits[0, 0, 54] = rotation_logits[0, 1, 36] = rotation_logits[0, 2, 36] = 10.0
+    translation = torch.full((1, n, n, n), -20.0)
+    for z, logit in ((5, 5.0), (6, 4.5), (7, 4.0)):
+        translation[0, 20, 20, z] = logit
+    translation[0, 5, 5, 20] = 4.2
+    argmax = DiscreteAction(translation_index=np.array([20, 20, 5]),
+                            rotation_index=np.array([54, 36, 36]), gripper_open=1,
+                            ignore_collision=0)
+    position = coder.decode(argmax).position
+    chosen, moved, quaternion, rank, clearance = policy._clear_the_table(
+        translation, rotation_logits, argmax, position)
+    assert chosen.translation_index.tolist() == [20, 20, 7] and rank == 2       # lifted 2 voxels
+    assert chosen.rotation_index.tolist() == [54, 36, 36] and clearance >= 0
+    np.testing.assert_allclose(moved, coder.decode(chosen).position)
     np.testing.assert_allclose(quaternion, coder.decode(chosen).quaternion_xyzw)
-    assert policy.gripper_clearance(position[None], coder.decode(low).quaternion_xyzw[None]) < 0
-    # High above the table the tilted argmax clears: it is sent as it is.
-    high = dataclasses.replace(low, translation_index=np.array([20, 20, 30]))
-    same, _, rank, clearance = policy._clear_rotation(logits, high, coder.decode(high).position)
-    assert same.rotation_index.tolist() == [60, 36, 36] and rank == 0 and clearance > 0
+    assert policy.gripper_clearance(position[None], quaternion[None])[0] < 0    # was refused
+    # When turning is the cheaper change (the rotation head torn between two bins), it turns:
+    # down (Euler x 180 deg, bin 0) clears at 4.8 cm.
+    torn = rotation_logits.clone()
+    torn[0, 0, 0] = 9.5
+    chosen, moved, _, rank, _ = policy._clear_the_table(translation, torn, argmax, position)
+    assert chosen.rotation_index.tolist() == [0, 36, 36] and rank == 1
+    assert chosen.translation_index.tolist() == [20, 20, 5]
+    np.testing.assert_array_equal(moved, position)
+    # High above the table the argmax clears: it is sent as it is.
+    high = dataclasses.replace(argmax, translation_index=np.array([20, 20, 30]))
+    lifted = translation.clone()
+    lifted[0, 20, 20, 30] = 9.0
+    same, _, _, rank, clearance = policy._clear_the_table(lifted, rotation_logits, high,
+                                                          coder.decode(high).position)
+    assert same is high and rank == 0 and clearance > 0
+    # local_mean: a candidate is moved inside its own voxel by its own neighbours and cleared
+    # there: z 7 is pulled down towards z 6 and no longer clears, so another voxel within 2 of
+    # the argmax (z 8 is 3 away: never) is sent, its own offset applied.
+    from gnfactor_ros.model.heads import subvoxel_offset
+    policy.translation_decode = 'local_mean'
+    translation[0, 20, 20, 8] = 3.5
+    chosen, moved, quaternion, _, clearance = policy._clear_the_table(
+        translation, rotation_logits, argmax, position)
+    index = np.asarray(chosen.translation_index)
+    assert np.abs(index - argmax.translation_index).max() <= 2 and index[2] != 8
+    assert index.tolist() != [20, 20, 7]
+    offset = subvoxel_offset(translation, torch.from_numpy(index[None]))[0].numpy()
+    np.testing.assert_allclose(moved, coder.decode(chosen).position
+                               + offset * np.asarray(cpu_config.scene.resolution))
+    assert clearance >= 0 and policy.gripper_clearance(moved[None], quaternion[None])[0] >= 0
+    seven = coder.decode(dataclasses.replace(argmax, translation_index=np.array([20, 20, 7])))
+    seven_offset = subvoxel_offset(translation, torch.tensor([[20, 20, 7]]))[0].numpy()
+    assert policy.gripper_clearance(
+        (seven.position + seven_offset * np.asarray(cpu_config.scene.resolution))[None],
+        quaternion[None])[0] < 0
+    policy.translation_decode = 'voxel_centre'
     # When no candidate clears, the argmax goes (and the planner refuses it, naming why).
     policy.gripper_clearance = lambda p, q: np.full(len(p), -0.01)
-    kept, _, rank, clearance = policy._clear_rotation(logits, low, position)
-    assert kept.rotation_index.tolist() == [60, 36, 36] and rank == 0 and clearance == -0.01
+    kept, _, _, rank, clearance = policy._clear_the_table(translation, rotation_logits, argmax,
+                                                          position)
+    assert kept is argmax and rank == 0 and clearance == -0.01
 
 
 def test_select_action_reports_the_clearance_of_what_it_sends(cpu_config):
@@ -294,17 +337,17 @@ def test_select_action_reports_the_clearance_of_what_it_sends(cpu_config):
     policy = GNFactorPolicy(cpu_config).eval()
     obs = _observation(cpu_config, random_batch(cpu_config, 1, CPU))
     plain = policy.select_action(obs)
-    assert plain.rotation_rank == 0 and plain.gripper_clearance_m is None
+    assert plain.candidate_rank == 0 and plain.gripper_clearance_m is None
     seen = []
 
-    def only_the_sixth(positions, quaternions):     # of the candidates, only rank 5 clears
+    def only_the_sixth(positions, quaternions):   # the argmax voxel with rotation 5 clears
         seen.append(len(positions))
         return np.where(np.arange(len(positions)) == 5, 0.01, -0.01)
 
     policy.gripper_clearance = only_the_sixth
     checked = policy.select_action(obs)
-    assert seen == [64]                                               # 4 bins per axis
-    assert checked.rotation_rank == 5 and checked.gripper_clearance_m == 0.01
+    assert seen == [8 * 64]                                           # 8 voxels x 4^3 rotations
+    assert checked.candidate_rank >= 5 and checked.gripper_clearance_m == 0.01
     np.testing.assert_array_equal(checked.position, plain.position)
     np.testing.assert_array_equal(checked.discrete.translation_index,
                                   plain.discrete.translation_index)

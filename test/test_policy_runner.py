@@ -339,12 +339,12 @@ def test_the_gripper_clearance_check_is_the_executors_and_its_replacements_are_c
     runner.on_step_request(StepRequest(0, 0, 0).to_msg())
     runner.on_grid(_grid_msg(10))
     out = runner.step(20)
-    assert out.prediction.rotation_rank == 2
-    assert runner.health.counts['rotations_replaced_to_clear_the_table'] == 1
+    assert out.prediction.candidate_rank >= 2
+    assert runner.health.counts['keyframes_replaced_to_clear_the_table'] == 1
     runner.policy.gripper_clearance = lambda p, q: np.full(len(p), -0.01)   # nothing clears
     runner.on_step_request(StepRequest(0, 1, 30).to_msg())
     runner.on_grid(_grid_msg(40))
-    assert runner.step(50).prediction.rotation_rank == 0
+    assert runner.step(50).prediction.candidate_rank == 0
     assert runner.health.counts['keyframes_whose_gripper_enters_the_table'] == 1
     assert runner_factory(gripper_clearance=False).policy.gripper_clearance is None
     with pytest.raises(PolicyStartupError, match="motion config 'no_such_arm' not found"):

@@ -49,8 +49,12 @@ PRECISIONS = ('fp32', 'bf16')
 # Where select_action puts the keyframe inside its translation voxel: the voxel's centre
 # (PerAct), or the centre moved by the Q distribution's local mean (heads.subvoxel_offset).
 TRANSLATION_DECODES = ('voxel_centre', 'local_mean')
-# With a gripper clearance check set, the rotations select_action may send instead of a
-# per-axis argmax whose gripper would enter the table: the best 4 bins of each axis, 64 in all.
+# With a gripper clearance check set, the keyframes select_action may send instead of an argmax
+# whose gripper would enter the table: the best 8 voxels x the best 4 bins of each rotation axis.
+# Only voxels within 2 of the argmax (per axis) stand in for it: a fallback keyframe next to the
+# one the policy wants, never one elsewhere in the scene that happens to clear.
+TRANSLATION_CANDIDATES = 8
+CANDIDATE_REACH_VOXELS = 2
 ROTATION_CANDIDATES_PER_AXIS = 4
 # The clearance check: TCP positions (K, 3) and quaternions (K, 4) -> (K,) metres, < 0 refused
 # (motion.gripper_clearance.GripperClearance.clearance).
@@ -86,7 +90,7 @@ class PredictedKeyframe:
     step: int                             # the keyframe step this prediction belongs to
     top_voxel_centres: np.ndarray         # (k, 3) centres of the best translation voxels
     top_voxel_scores: np.ndarray          # (k,) their softmax probabilities
-    rotation_rank: int = 0                # the sent rotation's rank among the candidates
+    candidate_rank: int = 0               # candidates more likely than the one sent (0: argmax)
     gripper_clearance_m: float | None = None   # of the sent pose, when a check is set
 
 
@@ -302,8 +306,8 @@ class GNFactorPolicy(nn.Module):
             position = position + offset * np.asarray(self.config.scene.resolution)
         quaternion, rank, clearance = action.quaternion_xyzw, 0, None
         if self.gripper_clearance is not None:
-            discrete, quaternion, rank, clearance = self._clear_rotation(
-                q.rotation, discrete, position)
+            discrete, position, quaternion, rank, clearance = self._clear_the_table(
+                translation, q.rotation, discrete, position)
         probabilities = torch.softmax(translation.flatten(1), dim=1)        # (1, N^3)
         best = top_voxels(probabilities.reshape(translation.shape), top_k)
         resolution = np.asarray(self.config.scene.resolution)
@@ -315,28 +319,59 @@ class GNFactorPolicy(nn.Module):
                                  ignore_collision=action.ignore_collision, discrete=discrete,
                                  step=step, top_voxel_centres=centres,
                                  top_voxel_scores=best.values[0].cpu().numpy(),
-                                 rotation_rank=rank, gripper_clearance_m=clearance)
+                                 candidate_rank=rank, gripper_clearance_m=clearance)
 
-    def _clear_rotation(self, rotation_logits: torch.Tensor, discrete: DiscreteAction,
-                        position: np.ndarray) -> tuple[DiscreteAction, np.ndarray, int, float]:
-        """The most likely candidate rotation (1, 3, bins) whose gripper clears the table at
-        `position`, as (discrete action, quaternion (4,), its rank, its clearance); the argmax
-        (rank 0) when it clears or when none does (the planner then refuses it, as without a
+    def _clear_the_table(self, translation: torch.Tensor, rotation_logits: torch.Tensor,
+                         discrete: DiscreteAction, position: np.ndarray
+                         ) -> tuple[DiscreteAction, np.ndarray, np.ndarray, int, float]:
+        """The most likely keyframe whose gripper clears the table, as (discrete action,
+        position (3,), quaternion (4,), its rank, its clearance); the argmax keyframe (rank 0)
+        when it clears, or when no candidate does (the planner then refuses it, as without a
         check). Why: a refused keyframe leaves the scene as it was, so the argmax would come
-        back, and be refused, at every remaining step."""
-        indices, _ = rotation_candidates(rotation_logits, ROTATION_CANDIDATES_PER_AXIS)
-        indices = indices[0].cpu().numpy()                                  # (K, 3)
-        euler = indices * self.action_coder.rotation_resolution - 180.0     # (K, 3) degrees
-        quaternions = rotation.euler_xyz_to_quaternion(euler, degrees=True)  # (K, 4)
+        back, and be refused, at every remaining step.
+
+        translation (1, X, Y, Z) masked logits, rotation_logits (1, 3, bins). Candidates: the
+        best TRANSLATION_CANDIDATES voxels within CANDIDATE_REACH_VOXELS of the argmax x the
+        best ROTATION_CANDIDATES_PER_AXIS ** 3 rotations, ranked by joint log-probability (the
+        heads are independent softmaxes). The 'local' rotation head read the argmax voxel; its
+        rotations stand for the neighbours'.
+        """
+        rot_index, rot_log_p = rotation_candidates(rotation_logits, ROTATION_CANDIDATES_PER_AXIS)
+        rot_index, rot_log_p = rot_index[0].cpu().numpy(), rot_log_p[0].cpu().numpy()  # (R, 3)
+        euler = rot_index * self.action_coder.rotation_resolution - 180.0   # (R, 3) degrees
+        quaternions = rotation.euler_xyz_to_quaternion(euler, degrees=True)  # (R, 4)
+        lo = np.maximum(discrete.translation_index - CANDIDATE_REACH_VOXELS, 0)
+        hi = discrete.translation_index + CANDIDATE_REACH_VOXELS + 1
+        near = torch.full_like(translation, float('-inf'))
+        near[0, lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]] = \
+            translation[0, lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
+        best = top_voxels(near, TRANSLATION_CANDIDATES)
+        voxels = best.indices[0]                                            # (T, 3)
+        log_p = (best.values[0] - torch.logsumexp(translation.flatten(), 0)).cpu().numpy()
+        resolution = np.asarray(self.config.scene.resolution)
+        positions = np.asarray(self.config.scene.bounds_min) + resolution * (
+            voxels.cpu().numpy() + 0.5)                                     # (T, 3)
+        if self.translation_decode == 'local_mean':
+            offsets = subvoxel_offset(translation.expand(len(voxels), -1, -1, -1), voxels)
+            positions = positions + offsets.cpu().numpy() * resolution
+        positions[~np.isfinite(log_p)] = position          # not candidates (score -inf)
+        positions[0] = position                            # the argmax, exactly as decoded
+        t, r = len(positions), len(quaternions)
         clearances = np.asarray(self.gripper_clearance(
-            np.repeat(position[None], len(indices), axis=0), quaternions), dtype=np.float64)
-        clear = np.flatnonzero(clearances >= 0.0)
-        if not clear.size or clear[0] == 0:
-            return discrete, self.action_coder.decode(discrete).quaternion_xyzw, 0, \
-                float(clearances[0])
-        rank = int(clear[0])
-        chosen = dataclasses.replace(discrete, rotation_index=indices[rank].copy())
-        return chosen, quaternions[rank], rank, float(clearances[rank])
+            np.repeat(positions, r, axis=0), np.tile(quaternions, (t, 1))),
+            dtype=np.float64).reshape(t, r)
+        score = log_p[:, None] + rot_log_p[None, :]                         # (T, R)
+        allowed = (clearances >= 0.0) & np.isfinite(score)
+        if clearances[0, 0] >= 0.0 or not allowed.any():
+            return discrete, position, self.action_coder.decode(discrete).quaternion_xyzw, 0, \
+                float(clearances[0, 0])
+        pick = np.unravel_index(int(np.argmax(np.where(allowed, score, -np.inf))), score.shape)
+        rank = int((score > score[pick]).sum())            # better candidates passed over
+        chosen = dataclasses.replace(discrete,
+                                     translation_index=voxels[pick[0]].cpu().numpy(),
+                                     rotation_index=rot_index[pick[1]].copy())
+        return chosen, positions[pick[0]], quaternions[pick[1]], rank, \
+            float(clearances[pick])
 
 
 def field_gradient_share(action_term: torch.Tensor, recon_term: torch.Tensor,

@@ -356,8 +356,8 @@ class PolicyRunner:
         self.health.latency('end_to_end', max(0, now_ns - stamp) / 1e9
                             + time.perf_counter() - start)
         self.health.count('keyframes')
-        if prediction.rotation_rank > 0:
-            self.health.count('rotations_replaced_to_clear_the_table')
+        if prediction.candidate_rank > 0:
+            self.health.count('keyframes_replaced_to_clear_the_table')
         elif (prediction.gripper_clearance_m or 0.0) < 0:
             self.health.count('keyframes_whose_gripper_enters_the_table')
         if self.untrained:
