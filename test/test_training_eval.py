@@ -1,6 +1,7 @@
 """gnfactor eval: closed loop on the simulated cell, reports, offline keyframe metrics on bags."""
 
 import argparse
+import dataclasses
 import json
 
 import numpy as np
@@ -231,3 +232,43 @@ def test_cli_expert_with_offline_metrics(tmp_path, capsys):
     assert (tmp_path / 'success.png').stat().st_size > 10_000
     out = capsys.readouterr().out
     assert 'scripted expert' in out and "'push_button': [0, 1, 2]" in out
+
+
+def test_paired_comparison_counts_the_discordant_episodes_and_tests_them():
+    from gnfactor_ros.training.eval_compare import (mcnemar_exact_p, paired_comparison,
+                                                    paired_markdown)
+    first = EvalResults(tuple(_records('a', 'train', [0.5, 0.5, 0.0])
+                              + _records('b', 'train', [1.0, 1.0, 1.0])))
+    flipped = [dataclasses.replace(r, success=not r.success) if r.task == 'a' else r
+               for r in first.records]
+    second = EvalResults(tuple(flipped))
+    rows = {(r.variant, r.task): r for r in paired_comparison(first, second)}
+    a = rows[('train', 'a')]
+    assert (a.episodes, a.first_successes, a.second_successes) == (6, 2, 4)
+    assert (a.only_first, a.only_second) == (2, 4)
+    assert a.p_value == pytest.approx(2 * (1 + 6 + 15) / 64)              # binomial(6, 0.5)
+    assert rows[('train', 'b')].only_first == rows[('train', 'b')].only_second == 0
+    assert rows[('train', 'b')].p_value == 1.0 and rows[('train', 'all')].episodes == 12
+    assert mcnemar_exact_p(0, 10) == pytest.approx(2 / 1024)
+    table = paired_markdown(list(rows.values()), 'old', 'new')
+    assert '| train | a | 6 | 2 | 4 | 2 | 4 | 0.688 |' in table and '**all**' in table
+    with pytest.raises(ValueError, match='different episodes: 2 only in the first'):
+        paired_comparison(first, EvalResults(second.records[2:]))
+
+
+def test_cli_against_an_earlier_evaluation_appends_the_paired_table(tmp_path):
+    parser = argparse.ArgumentParser()
+    eval_cli.add_arguments(parser)
+    common = ['--tasks', 'push_button', '--episodes', '2', '--seeds', '0', '--max-steps', '6',
+              '--no-progress']
+    assert eval_cli.run(parser.parse_args(['--expert', *common,
+                                           '--out', str(tmp_path / 'expert')])) == 0
+    assert eval_cli.run(parser.parse_args(['--do-nothing', *common, '--against',
+                                           str(tmp_path / 'expert'),
+                                           '--out', str(tmp_path / 'idle')])) == 0
+    text = (tmp_path / 'idle' / 'results.md').read_text()
+    assert f'## Paired against {tmp_path / "expert"}' in text
+    assert '| train | push_button | 2 | 2 | 0 | 2 | 0 | 0.500 |' in text
+    with pytest.raises(FileNotFoundError, match='no .*results.json'):
+        eval_cli.run(parser.parse_args(['--do-nothing', *common, '--against',
+                                        str(tmp_path / 'none'), '--out', str(tmp_path / 'x')]))

@@ -56,8 +56,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         default=True,
                         help='send the most likely rotation whose gripper clears the table, '
                              'not an argmax the planner would refuse at every remaining step')
+    parser.add_argument('--against', type=Path, metavar='RESULTS',
+                        help="an earlier evaluation of the same episodes (its folder or "
+                             "results.json): append the paired, episode-by-episode comparison")
     parser.add_argument('--out', type=Path, default=Path('out/eval'), help='output folder')
     parser.add_argument('--no-progress', action='store_true', help='no progress bars')
+
+
+def load_results(path: Path) -> 'EvalResults':
+    """An evaluation written by write_report: its folder or its results.json."""
+    import json
+    from gnfactor_ros.training.eval_report import EvalResults
+    file = path / 'results.json' if path.is_dir() else path
+    if not file.is_file():
+        raise FileNotFoundError(f'--against {path}: no {file}; expected an evaluation folder '
+                                'or its results.json')
+    return EvalResults.from_dict(json.loads(file.read_text()))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -77,6 +91,9 @@ def run(args: argparse.Namespace) -> int:
         def factory(cell):
             return predictor
         title = predictor.described
+    baseline = None
+    if args.against is not None:                      # read before hours of evaluation
+        baseline = load_results(args.against)
     print(f'evaluating {title}: {len(args.tasks)} tasks x {args.episodes} episodes x '
           f'{len(args.seeds)} seeds x variants {args.variants}')
     variations = None
@@ -99,6 +116,12 @@ def run(args: argparse.Namespace) -> int:
             offline = offline_metrics(predictor, bags, progress=progress)
     paths = write_report(results, args.out, title=f'Closed-loop evaluation: {title}',
                          offline=offline, extra={'policy': title})
+    if baseline is not None:
+        from gnfactor_ros.training.eval_compare import paired_comparison, paired_markdown
+        rows = paired_comparison(baseline, results)
+        with paths['md'].open('a') as md:
+            md.write(f'\n## Paired against {args.against}\n\n'
+                     + paired_markdown(rows, str(args.against), 'this evaluation'))
     print(paths['md'].read_text())
     print('wrote ' + ', '.join(str(p) for p in paths.values()))
     return 0
