@@ -12,11 +12,15 @@ from __future__ import annotations
 import argparse
 import logging
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import torch
 
 from gnfactor_ros.model.policy import PRECISIONS, TRANSLATION_DECODES
 from gnfactor_ros.sim.tasks import TASKS, VARIANTS
+
+if TYPE_CHECKING:
+    from gnfactor_ros.training.eval_report import EvalResults
 
 HELP = ('evaluate a checkpoint closed loop on the simulated cell (per-task success over seeds) '
         'and offline on held-out bags')
@@ -63,7 +67,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--no-progress', action='store_true', help='no progress bars')
 
 
-def load_results(path: Path) -> 'EvalResults':
+def load_results(path: Path) -> EvalResults:
     """An evaluation written by write_report: its folder or its results.json."""
     import json
     from gnfactor_ros.training.eval_report import EvalResults
