@@ -5,7 +5,7 @@ policy:
     model_config: cpu           # must match the checkpoint's grid and the voxelizer's
     device: cpu                 # or cuda when available
     precision: fp32             # fp32 | bf16 (the voxel encoder's first conv; bench/RESULTS.md)
-    translation_decode: voxel_centre   # voxel_centre | local_mean (bench/RESULTS.md)
+    translation_decode: local_mean     # local_mean | voxel_centre (PerAct's; bench/RESULTS.md)
     gripper_clearance: true     # send the best rotation whose gripper clears the table
     motion_config: xarm7        # the executor's: gripper boxes, TCP offset, table height
     trigger: step_request       # step_request | every_frame

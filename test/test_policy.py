@@ -243,7 +243,9 @@ def test_bf16_path_equals_its_reference_composition_and_stays_close_to_fp32(cpu_
 def test_local_mean_decode_moves_the_keyframe_inside_its_voxel_only(cpu_config):
     torch.manual_seed(0)
     policy = GNFactorPolicy(cpu_config).eval()
+    assert policy.translation_decode == 'local_mean'                  # the default
     obs = _observation(cpu_config, random_batch(cpu_config, 1, CPU))
+    policy.translation_decode = 'voxel_centre'
     centre = policy.select_action(obs)
     policy.translation_decode = 'local_mean'
     moved = policy.select_action(obs)
@@ -262,6 +264,7 @@ def test_a_keyframe_whose_gripper_would_enter_the_table_gives_way_to_the_next_be
     from gnfactor_ros.motion.gripper_clearance import GripperClearance
 
     policy = GNFactorPolicy(cpu_config).eval()
+    policy.translation_decode = 'voxel_centre'            # local_mean below
     policy.gripper_clearance = GripperClearance.from_motion_config(
         load_motion_config('xarm7')).clearance
     coder, n = policy.action_coder, cpu_config.scene.voxel_size
@@ -302,26 +305,21 @@ def test_a_keyframe_whose_gripper_would_enter_the_table_gives_way_to_the_next_be
     same, _, _, rank, clearance = policy._clear_the_table(lifted, rotation_logits, high,
                                                           coder.decode(high).position)
     assert same is high and rank == 0 and clearance > 0
-    # local_mean: a candidate is moved inside its own voxel by its own neighbours and cleared
-    # there: z 7 is pulled down towards z 6 and no longer clears, so another voxel within 2 of
-    # the argmax (z 8 is 3 away: never) is sent, its own offset applied.
+    # local_mean: the argmax is moved inside its voxel, a stand-in goes at its voxel's centre
+    # (z 7's own local mean pulls it down towards z 6, back into the margin).
     from gnfactor_ros.model.heads import subvoxel_offset
     policy.translation_decode = 'local_mean'
-    translation[0, 20, 20, 8] = 3.5
+    resolution = np.asarray(cpu_config.scene.resolution)
+    pulled = position + subvoxel_offset(translation, torch.tensor([[20, 20, 5]]))[0].numpy() \
+        * resolution
     chosen, moved, quaternion, _, clearance = policy._clear_the_table(
-        translation, rotation_logits, argmax, position)
-    index = np.asarray(chosen.translation_index)
-    assert np.abs(index - argmax.translation_index).max() <= 2 and index[2] != 8
-    assert index.tolist() != [20, 20, 7]
-    offset = subvoxel_offset(translation, torch.from_numpy(index[None]))[0].numpy()
-    np.testing.assert_allclose(moved, coder.decode(chosen).position
-                               + offset * np.asarray(cpu_config.scene.resolution))
+        translation, rotation_logits, argmax, pulled)
+    assert chosen.translation_index.tolist() == [20, 20, 7]
+    np.testing.assert_allclose(moved, coder.decode(chosen).position)
     assert clearance >= 0 and policy.gripper_clearance(moved[None], quaternion[None])[0] >= 0
-    seven = coder.decode(dataclasses.replace(argmax, translation_index=np.array([20, 20, 7])))
     seven_offset = subvoxel_offset(translation, torch.tensor([[20, 20, 7]]))[0].numpy()
-    assert policy.gripper_clearance(
-        (seven.position + seven_offset * np.asarray(cpu_config.scene.resolution))[None],
-        quaternion[None])[0] < 0
+    assert seven_offset[2] < -0.1 and policy.gripper_clearance(
+        (moved + seven_offset * resolution)[None], quaternion[None])[0] < 0
     policy.translation_decode = 'voxel_centre'
     # When no candidate clears, the argmax goes (and the planner refuses it, naming why).
     policy.gripper_clearance = lambda p, q: np.full(len(p), -0.01)
@@ -346,7 +344,9 @@ def test_select_action_reports_the_clearance_of_what_it_sends(cpu_config):
 
     policy.gripper_clearance = only_the_sixth
     checked = policy.select_action(obs)
-    assert seen == [8 * 64]                                           # 8 voxels x 4^3 rotations
+    index = plain.discrete.translation_index                     # 5^3 voxels in the grid x 4^3
+    inside = np.prod([min(i + 2, 39) - max(i - 2, 0) + 1 for i in index])
+    assert seen == [inside * 64]
     assert checked.candidate_rank >= 5 and checked.gripper_clearance_m == 0.01
     np.testing.assert_array_equal(checked.position, plain.position)
     np.testing.assert_array_equal(checked.discrete.translation_index,

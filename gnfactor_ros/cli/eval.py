@@ -53,7 +53,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--precision', choices=PRECISIONS, default='fp32',
                         help="network precision (bf16: the encoder's first conv; AMX on CPU)")
     parser.add_argument('--translation-decode', choices=TRANSLATION_DECODES,
-                        default='voxel_centre',
+                        default='local_mean',
                         help="the keyframe inside its voxel: the centre, or moved by the Q "
                              "distribution's 3x3x3 mean (local_mean)")
     parser.add_argument('--gripper-clearance', action=argparse.BooleanOptionalAction,

@@ -50,10 +50,10 @@ PRECISIONS = ('fp32', 'bf16')
 # (PerAct), or the centre moved by the Q distribution's local mean (heads.subvoxel_offset).
 TRANSLATION_DECODES = ('voxel_centre', 'local_mean')
 # With a gripper clearance check set, the keyframes select_action may send instead of an argmax
-# whose gripper would enter the table: the best 8 voxels x the best 4 bins of each rotation axis.
-# Only voxels within 2 of the argmax (per axis) stand in for it: a fallback keyframe next to the
-# one the policy wants, never one elsewhere in the scene that happens to clear.
-TRANSLATION_CANDIDATES = 8
+# whose gripper would enter the table: the voxels near it x the best 4 bins of each rotation axis.
+# Every voxel within 2 of the argmax (per axis, 5^3) may stand in for it: a fallback keyframe next
+# to the one the policy wants (lifted, most often), never one elsewhere in the scene that
+# happens to clear.
 CANDIDATE_REACH_VOXELS = 2
 ROTATION_CANDIDATES_PER_AXIS = 4
 # The clearance check: TCP positions (K, 3) and quaternions (K, 4) -> (K,) metres, < 0 refused
@@ -82,7 +82,7 @@ class PolicyOutput:
 class PredictedKeyframe:
     """A decoded keyframe action in the robot base frame."""
 
-    position: np.ndarray                  # (3,) metres, the predicted voxel's centre
+    position: np.ndarray                  # (3,) metres: the voxel's centre, or moved (local_mean)
     quaternion_xyzw: np.ndarray           # (4,) w >= 0
     gripper_open: bool
     ignore_collision: bool
@@ -132,7 +132,7 @@ class GNFactorPolicy(nn.Module):
         self.action_coder = ActionCoder(scene, rotation_bins=config.heads.rotation_bins)
         self._step = 0
         self._precision = 'fp32'
-        self._translation_decode = 'voxel_centre'
+        self._translation_decode = 'local_mean'   # bench/RESULTS.md: +2.4-2.6 points closed loop
         # None: send the argmax rotation as it is (training, offline metrics); a check: the most
         # likely rotation whose gripper clears the table (select_action).
         self.gripper_clearance: ClearanceCheck | None = None
@@ -330,9 +330,9 @@ class GNFactorPolicy(nn.Module):
         check). Why: a refused keyframe leaves the scene as it was, so the argmax would come
         back, and be refused, at every remaining step.
 
-        translation (1, X, Y, Z) masked logits, rotation_logits (1, 3, bins). Candidates: the
-        best TRANSLATION_CANDIDATES voxels within CANDIDATE_REACH_VOXELS of the argmax x the
-        best ROTATION_CANDIDATES_PER_AXIS ** 3 rotations, ranked by joint log-probability (the
+        translation (1, X, Y, Z) masked logits, rotation_logits (1, 3, bins). Candidates: every
+        voxel within CANDIDATE_REACH_VOXELS of the argmax that the mask allows x the best
+        ROTATION_CANDIDATES_PER_AXIS ** 3 rotations, ranked by joint log-probability (the
         heads are independent softmaxes). The 'local' rotation head read the argmax voxel; its
         rotations stand for the neighbours'.
         """
@@ -340,22 +340,27 @@ class GNFactorPolicy(nn.Module):
         rot_index, rot_log_p = rot_index[0].cpu().numpy(), rot_log_p[0].cpu().numpy()  # (R, 3)
         euler = rot_index * self.action_coder.rotation_resolution - 180.0   # (R, 3) degrees
         quaternions = rotation.euler_xyz_to_quaternion(euler, degrees=True)  # (R, 4)
-        lo = np.maximum(discrete.translation_index - CANDIDATE_REACH_VOXELS, 0)
-        hi = discrete.translation_index + CANDIDATE_REACH_VOXELS + 1
-        near = torch.full_like(translation, float('-inf'))
-        near[0, lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]] = \
-            translation[0, lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
-        best = top_voxels(near, TRANSLATION_CANDIDATES)
-        voxels = best.indices[0]                                            # (T, 3)
-        log_p = (best.values[0] - torch.logsumexp(translation.flatten(), 0)).cpu().numpy()
+        centre = torch.as_tensor(discrete.translation_index, device=translation.device)
+        steps = torch.arange(-CANDIDATE_REACH_VOXELS, CANDIDATE_REACH_VOXELS + 1,
+                             device=translation.device)
+        cube = torch.stack(torch.meshgrid(steps, steps, steps, indexing='ij'), -1).reshape(-1, 3)
+        voxels = centre + cube                                              # (T, 3)
+        inside = ((voxels >= 0) & (voxels < torch.tensor(translation.shape[1:],
+                                                         device=voxels.device))).all(dim=1)
+        voxels = voxels[inside]
+        logits = translation[0, voxels[:, 0], voxels[:, 1], voxels[:, 2]]   # (T,)
+        # The argmax first (its position is the one decoded), then the rest, best first.
+        first = logits.clone()
+        first[(voxels == centre).all(dim=1)] = float('inf')
+        order = first.argsort(descending=True, stable=True)
+        voxels = voxels[order]
+        log_p = (logits[order] - torch.logsumexp(translation.flatten(), 0)).cpu().numpy()
         resolution = np.asarray(self.config.scene.resolution)
         positions = np.asarray(self.config.scene.bounds_min) + resolution * (
             voxels.cpu().numpy() + 0.5)                                     # (T, 3)
-        if self.translation_decode == 'local_mean':
-            offsets = subvoxel_offset(translation.expand(len(voxels), -1, -1, -1), voxels)
-            positions = positions + offsets.cpu().numpy() * resolution
-        positions[~np.isfinite(log_p)] = position          # not candidates (score -inf)
-        positions[0] = position                            # the argmax, exactly as decoded
+        # The argmax as decoded (local_mean included); a stand-in at its voxel's centre: the
+        # local mean would pull it back towards the mass it stands in for, into the table.
+        positions[0] = position
         t, r = len(positions), len(quaternions)
         clearances = np.asarray(self.gripper_clearance(
             np.repeat(positions, r, axis=0), np.tile(quaternions, (t, 1))),

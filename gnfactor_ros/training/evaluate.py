@@ -102,7 +102,7 @@ class CheckpointPolicy:
 
     def __init__(self, checkpoint: str | Path | GNFactorPolicy,
                  device: str | torch.device = 'cpu', *, camera: str = 'front',
-                 precision: str = 'fp32', translation_decode: str = 'voxel_centre',
+                 precision: str = 'fp32', translation_decode: str = 'local_mean',
                  gripper_clearance: bool = True) -> None:
         """gripper_clearance: send the most likely rotation whose gripper clears the table
         (the cell's default motion config, config/xarm7.yaml), not an argmax the planner
