@@ -346,7 +346,7 @@ def test_select_action_reports_the_clearance_of_what_it_sends(cpu_config):
     checked = policy.select_action(obs)
     index = plain.discrete.translation_index                     # 5^3 voxels in the grid x 4^3
     inside = np.prod([min(i + 2, 39) - max(i - 2, 0) + 1 for i in index])
-    assert seen == [inside * 64]
+    assert seen == [1, inside * 64]                # the argmax alone first, then the search
     assert checked.candidate_rank >= 5 and checked.gripper_clearance_m == 0.01
     np.testing.assert_array_equal(checked.position, plain.position)
     np.testing.assert_array_equal(checked.discrete.translation_index,

@@ -336,6 +336,10 @@ class GNFactorPolicy(nn.Module):
         heads are independent softmaxes). The 'local' rotation head read the argmax voxel; its
         rotations stand for the neighbours'.
         """
+        quaternion = self.action_coder.decode(discrete).quaternion_xyzw
+        clearance = float(self.gripper_clearance(position[None], quaternion[None])[0])
+        if clearance >= 0.0:                               # nearly always: nothing to search
+            return discrete, position, quaternion, 0, clearance
         rot_index, rot_log_p = rotation_candidates(rotation_logits, ROTATION_CANDIDATES_PER_AXIS)
         rot_index, rot_log_p = rot_index[0].cpu().numpy(), rot_log_p[0].cpu().numpy()  # (R, 3)
         euler = rot_index * self.action_coder.rotation_resolution - 180.0   # (R, 3) degrees
@@ -367,9 +371,8 @@ class GNFactorPolicy(nn.Module):
             dtype=np.float64).reshape(t, r)
         score = log_p[:, None] + rot_log_p[None, :]                         # (T, R)
         allowed = (clearances >= 0.0) & np.isfinite(score)
-        if clearances[0, 0] >= 0.0 or not allowed.any():
-            return discrete, position, self.action_coder.decode(discrete).quaternion_xyzw, 0, \
-                float(clearances[0, 0])
+        if not allowed.any():
+            return discrete, position, quaternion, 0, clearance
         pick = np.unravel_index(int(np.argmax(np.where(allowed, score, -np.inf))), score.shape)
         rank = int((score > score[pick]).sum())            # better candidates passed over
         chosen = dataclasses.replace(discrete,
