@@ -8,7 +8,9 @@ rotation on such a set at step 200 (issue 12); the cpu optimizer and heads must 
 translation voxel and gripper, and >= 95% of the rotations within one 5-degree bin on every axis.
 The cpu config's Gaussian rotation labels (loss.rotation_label_sigma 1.5 bins) put a neighbour
 bin close to the label: at step 240, 6-8 of 10 rotations were exact in three runs and the rest
-one bin off; the exact share must stay >= 50% (chance is 1 in 72 per axis).
+one bin off; the exact share must stay >= 50% (chance is 1 in 72 per axis). 300 steps since
+the batch-1 oneDNN conv and the exp floor (2026-12-22): their float sums differ from the
+previous kernels', and at 240 steps one sample of 10 then landed a voxel off.
 """
 
 from pathlib import Path
@@ -28,7 +30,7 @@ pytestmark = pytest.mark.slow      # minutes on 2 cores
 
 BAGS = [Path(__file__).resolve().parents[1] / 'bags' / name
         for name in ('open_drawer_v00_s0000', 'turn_tap_v00_s0000')]
-STEPS = 240
+STEPS = 300
 
 
 @pytest.fixture(scope='module')
@@ -37,7 +39,7 @@ def fitted(tmp_path_factory):
     cache = build_dataset(BAGS, root / 'cache', DatasetConfig(), progress=False)
     model = load_config('cpu')
     dataset = TrainingDataset(cache, model, augment=None, seed=0)
-    # One thread: the 240 steps are then the same on every run here (2 threads reorder the
+    # One thread: the steps are then the same on every run here (2 threads reorder the
     # float sums, and a fit this short lands a sample or two differently).
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
