@@ -6,7 +6,8 @@ policy:
     device: cpu                 # or cuda when available
     precision: fp32             # fp32 | bf16 (the voxel encoder's first conv; bench/RESULTS.md)
     translation_decode: local_mean     # local_mean | voxel_centre (PerAct's; bench/RESULTS.md)
-    gripper_clearance: true     # send the best rotation whose gripper clears the table
+    gripper_clearance: false    # true: send the best keyframe near the argmax whose gripper
+                                # clears the table (more solved, more contacts; bench/RESULTS.md)
     motion_config: xarm7        # the executor's: gripper boxes, TCP offset, table height
     trigger: step_request       # step_request | every_frame
     top_k: 20

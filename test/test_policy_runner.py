@@ -328,7 +328,8 @@ def test_an_instruction_the_checkpoint_was_not_trained_on_is_rejected(tmp_path, 
 
 def test_the_gripper_clearance_check_is_the_executors_and_its_replacements_are_counted(
         runner_factory):
-    runner = runner_factory()                        # config/policy.yaml: the check is on
+    assert runner_factory().policy.gripper_clearance is None      # config/policy.yaml: off
+    runner = runner_factory(gripper_clearance=True)
     check = runner.policy.gripper_clearance
     assert check is not None
     down = np.array([[1.0, 0.0, 0.0, 0.0]])         # pointing down, fingertips 1.8 cm below
@@ -346,6 +347,5 @@ def test_the_gripper_clearance_check_is_the_executors_and_its_replacements_are_c
     runner.on_grid(_grid_msg(40))
     assert runner.step(50).prediction.candidate_rank == 0
     assert runner.health.counts['keyframes_whose_gripper_enters_the_table'] == 1
-    assert runner_factory(gripper_clearance=False).policy.gripper_clearance is None
     with pytest.raises(PolicyStartupError, match="motion config 'no_such_arm' not found"):
-        PolicyRunner(_config(motion_config='no_such_arm'))
+        PolicyRunner(_config(motion_config='no_such_arm', gripper_clearance=True))

@@ -57,9 +57,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the keyframe inside its voxel: the centre, or moved by the Q "
                              "distribution's 3x3x3 mean (local_mean)")
     parser.add_argument('--gripper-clearance', action=argparse.BooleanOptionalAction,
-                        default=True,
-                        help='send the most likely rotation whose gripper clears the table, '
-                             'not an argmax the planner would refuse at every remaining step')
+                        default=False,
+                        help='send the most likely keyframe near the argmax whose gripper '
+                             'clears the table, not an argmax the planner would refuse at every '
+                             'remaining step (off: more forced contacts, bench/RESULTS.md)')
     parser.add_argument('--against', type=Path, metavar='RESULTS',
                         help="an earlier evaluation of the same episodes (its folder or "
                              "results.json): append the paired, episode-by-episode comparison")

@@ -68,9 +68,10 @@ class PolicyConfig:
                            "fp32; `gnfactor bench precision`: agreement and speed)")
     translation_decode: str = param("the keyframe inside its voxel: 'voxel_centre' (PerAct) or "
                                     "'local_mean' (moved by the Q distribution's 3x3x3 mean)")
-    gripper_clearance: bool = param("send the most likely rotation whose gripper clears the "
-                                    "table (motion_config's gripper boxes), not an argmax the "
-                                    "executor would refuse at every remaining step")
+    gripper_clearance: bool = param("send the most likely keyframe near the argmax whose "
+                                    "gripper clears the table (motion_config's gripper boxes), "
+                                    "not an argmax the executor would refuse at every "
+                                    "remaining step")
     motion_config: str = param("the executor's motion config (config/ name or YAML path): "
                                "gripper boxes, TCP offset, table height")
     trigger: str = param("'step_request' (answer StepRequests) or 'every_frame'")

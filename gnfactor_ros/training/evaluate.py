@@ -103,10 +103,12 @@ class CheckpointPolicy:
     def __init__(self, checkpoint: str | Path | GNFactorPolicy,
                  device: str | torch.device = 'cpu', *, camera: str = 'front',
                  precision: str = 'fp32', translation_decode: str = 'local_mean',
-                 gripper_clearance: bool = True) -> None:
-        """gripper_clearance: send the most likely rotation whose gripper clears the table
-        (the cell's default motion config, config/xarm7.yaml), not an argmax the planner
-        refuses at every remaining step (model/policy.py, motion/gripper_clearance.py)."""
+                 gripper_clearance: bool = False) -> None:
+        """gripper_clearance: send the most likely keyframe near the argmax whose gripper
+        clears the table (the cell's default motion config, config/xarm7.yaml), not an argmax
+        the planner refuses at every remaining step (model/policy.py). Off by default: it
+        solved 2-7 more of 450 episodes but drove into the cabinet in 3-8 more
+        (bench/RESULTS.md)."""
         self.device = torch.device(device)
         if isinstance(checkpoint, GNFactorPolicy):
             self.policy, self.described = checkpoint.to(self.device).eval(), 'in-memory policy'
