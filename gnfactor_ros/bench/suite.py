@@ -153,12 +153,16 @@ def bench_policy(settings: BenchSettings) -> list[Row]:
             bf16 = measure(lambda: policy.encode_and_act(*inputs, precision='bf16'),
                            repeats=settings.repeats)
         bf16_gflops = flops / bf16.median_s / 1e9
+        # A CPU without bf16 units (no AMX, no AVX-512 BF16) runs bf16 matmuls far below fp32.
+        hardware = ('' if bf16_matmul_gflops >= matmul_gflops or settings.device != 'cpu' else
+                    f'; no bf16 hardware here ({torch.backends.cpu.get_cpu_capability()}: '
+                    'the bf16 matmul is slower than fp32)')
         rows.append(Row('policy forward', f'{name} bf16 (batch 1, no grad)', bf16,
                         'the fp32 forward above', forward,
                         f"select_action's bf16 path (the encoder's conv0 in bf16): "
                         f'{bf16_gflops:.1f} GFLOP/s = {bf16_gflops / bf16_matmul_gflops:.0%} of '
-                        f'the bf16 matmul ({bf16_matmul_gflops:.0f} GFLOP/s); ratio = speed-up; '
-                        'agreement: bench precision'))
+                        f'the bf16 matmul ({bf16_matmul_gflops:.1f} GFLOP/s){hardware}; '
+                        'ratio = speed-up; agreement: bench precision'))
         rows.append(_inference_readout_row(config, settings))
         rows += _batch_one_kernel_rows(config, settings)
     return rows
