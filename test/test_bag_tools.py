@@ -110,6 +110,8 @@ def test_playback_starts_once_the_subscribers_are_there_then_the_start_delay():
     with pytest.raises(ValueError, match=r"wait_for_subscribers \['/moon'\]: not among the "
                                          'topics it plays'):
         plan_playback(play_config(wait_for_subscribers=['/moon']))
+    # Its own status topic is waited on too (suite_monitor subscribes it once it is ready).
+    assert plan_playback(play_config(wait_for_subscribers=['/bag_play/status'])).outputs
 
 
 def test_a_slow_publisher_skips_nothing_and_counts_lateness():

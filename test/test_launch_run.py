@@ -3,6 +3,7 @@
 import fcntl
 import os
 import pty
+import re
 import signal
 import subprocess
 import sys
@@ -94,6 +95,8 @@ def test_replay_of_one_bag_ends_by_itself_with_a_summary(tmp_path):
     output = launch.communicate(timeout=240)[0]
     assert launch.returncode == 0, output[-4000:]
     assert 'every subscriber is there after' in output, output[-4000:]
+    # ... suite_monitor too, once it read the demos' keyframes (else early steps go unasked).
+    assert re.search(r'every subscriber is there after .*/bag_play/status\)', output)
     assert 'suite_monitor finished (exit code 0)' in output
     assert 'model: checkpoint package://gnfactor_ros/models/cpu/gnfactor.pt' in output
     summary = yaml.safe_load((tmp_path / 'run' / 'summary.yaml').read_text())

@@ -12,8 +12,11 @@ nodes:
     bag: bags
     restamp: true                  # stamps are 'now': latencies measured, staleness checked
     # Readiness by signal: the policy subscribes /instruction and the gripper states once its
-    # model and language encoder are loaded, camera_ingest the colour images when it is up.
-    wait_for_subscribers: [/instruction, /xarm/gripper_states, /front/color/image_raw]
+    # model and language encoder are loaded, camera_ingest the colour images when it is up,
+    # suite_monitor bag_play's status once it has read every demo's keyframes (seconds for 18
+    # bags: without it the first bag's steps went by unasked).
+    wait_for_subscribers: [/instruction, /xarm/gripper_states, /front/color/image_raw,
+                           /bag_play/status]
     start_delay_s: 0.5             # after that: the latched topics' late joiners match too
     pause_between_bags_s: 1.0
     topics: [/front/color/image_raw, /front/color/camera_info,

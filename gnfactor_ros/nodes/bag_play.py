@@ -57,7 +57,8 @@ class BagPlay(SuiteNode):
             self.health.count('bags_bad')
         c = self.config
         subscribers = SubscriberWait(
-            c.wait_for_subscribers, lambda t: self._outputs[t].get_subscription_count(),
+            c.wait_for_subscribers, lambda t: (self._status.publisher if t == BAG_PLAY_STATUS
+                                               else self._outputs[t]).get_subscription_count(),
             time.monotonic(), timeout_s=c.ready_timeout_s) if c.wait_for_subscribers else None
         self.player = Player(c, plan, self._publish, status=self._status,
                              health=self.health, wall_ns=self.now_ns,

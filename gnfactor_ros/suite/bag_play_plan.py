@@ -27,6 +27,7 @@ from rosbags.interfaces import Qos
 from rosbags.typesys.store import Nodetype
 
 from gnfactor_ros.data import messages
+from gnfactor_ros.data.protocol import BAG_PLAY_STATUS
 from gnfactor_ros.data.bag_check import (BadBag, find_bags, open_bag,
                                          refuse_if_none_readable)
 from gnfactor_ros.paths import share_dir
@@ -49,9 +50,10 @@ class BagPlayConfig:
     start_delay_s: float = param('wait after creating publishers (and after the subscribers of '
                                  'wait_for_subscribers are there), so subscribers can match')
     wait_for_subscribers: tuple[str, ...] = param(
-        'played topics (as published, after remap) that must each have a subscriber before '
-        'playback starts: the nodes downstream subscribe once they are ready (the policy after '
-        'loading its model), the signal a fixed delay only guesses')
+        'played topics (as published, after remap), or bag_play\'s own /bag_play/status, that '
+        'must each have a subscriber before playback starts: the nodes downstream subscribe '
+        'once they are ready (the policy after loading its model), the signal a fixed delay '
+        'only guesses')
     ready_timeout_s: float = param('play anyway after waiting this long for those subscribers, '
                                    'naming the missing ones (0 = wait for ever)')
     restamp: bool = param('shift every header stamp by (play start wall time - bag start)')
@@ -204,10 +206,11 @@ def plan_playback(config: BagPlayConfig, cwd: Path | None = None) -> PlayPlan:
                 raise ValueError(f'topic {out}: {first.msgtype} in one bag, '
                                  f'{by_name[name].msgtype} in {bag.path}')
             sources[name] = out
-    unplayed = [t for t in config.wait_for_subscribers if t not in outputs]
+    unplayed = [t for t in config.wait_for_subscribers
+                if t not in outputs and t != BAG_PLAY_STATUS]
     if unplayed:
         raise ValueError(f'bag_play wait_for_subscribers {unplayed}: not among the topics it '
-                         f'plays {sorted(outputs)}')
+                         f'plays {sorted(outputs)} or its status {BAG_PLAY_STATUS}')
     return PlayPlan(bags, outputs, sources, bad)
 
 
