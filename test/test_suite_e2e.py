@@ -77,10 +77,15 @@ def test_bag_drives_the_suite_to_arm_motions_and_survives_a_policy_restart(tmp_p
         steps = sorted({k.step for k in _keyframes(probe)})
         assert steps[:3] == [0, 1, 2]
         finished = _finished(probe)
-        # A step ends done, refused by the planner, or stopped by the executor's stale-state
-        # guard when this 2-core machine starves the stand-in for more than 0.25 s.
+        # A step ends done, refused by the planner, or stopped when this 2-core machine starves
+        # a process for more than 0.25 s: by the executor's stale-state guard, or as a
+        # goal_timeout after the stand-in refused the late trajectory (stale_trajectory) or
+        # halted it for its own stall; the stand-in's log must then say which.
+        standin_log = nodes['xarm7_sim'].output()
+        starved = 'stale_trajectory' in standin_log or 'stalled for' in standin_log
         assert all(s.state in ('done', 'refused') or (s.state, s.reason) == (
-            'stopped', 'joint_states_stale') for s in finished.values()), finished
+            'stopped', 'joint_states_stale') or (starved and (s.state, s.reason) == (
+                'stopped', 'goal_timeout')) for s in finished.values()), (finished, standin_log)
         done = [s for s in finished.values() if s.state == 'done']
         assert done, f'no keyframe was executed: {finished}'
         # The arm is at the last executed keyframe (the stand-in's TCP, within 1 mm).
