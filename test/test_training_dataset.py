@@ -197,7 +197,7 @@ def test_another_model_config_reuses_the_cache_also_one_built_before(cache, tmp_
 @pytest.mark.parametrize('field, value', [('views_per_sample', -1), ('feature_pool', 0),
                                           ('teacher', 'no_such_teacher'),
                                           ('model_config', 'no_such_config'),
-                                          ('demo_stride', -1)])
+                                          ('demo_stride', -1), ('instruction_alternatives', 1)])
 def test_config_rejects_bad_values(field, value):
     with pytest.raises(ConfigError, match=str(value)):
         DatasetConfig(**{field: value})

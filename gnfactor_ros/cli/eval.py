@@ -64,6 +64,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--against', type=Path, metavar='RESULTS',
                         help="an earlier evaluation of the same episodes (its folder or "
                              "results.json): append the paired, episode-by-episode comparison")
+    parser.add_argument('--first-keyframes', type=int, default=0, metavar='LAYOUTS',
+                        help='instead of the closed loop: on LAYOUTS evaluation layouts per '
+                             'task (seed 0\'s), every variation\'s first keyframe, and whether '
+                             'it went to its own instruction\'s target or another\'s '
+                             '(training/first_keyframes.py); writes first_keyframes.md/.json')
     parser.add_argument('--out', type=Path, default=Path('out/eval'), help='output folder')
     parser.add_argument('--no-progress', action='store_true', help='no progress bars')
 
@@ -99,14 +104,16 @@ def run(args: argparse.Namespace) -> int:
     baseline = None
     if args.against is not None:                      # read before hours of evaluation
         baseline = load_results(args.against)
-    print(f'evaluating {title}: {len(args.tasks)} tasks x {args.episodes} episodes x '
-          f'{len(args.seeds)} seeds x variants {args.variants}')
     variations = None
     if args.demo_variations is not None:
         from gnfactor_ros.suite.bag_play_plan import bag_sequence, resolve_bag
         from gnfactor_ros.training.evaluate import demo_variations
         variations = demo_variations(bag_sequence(resolve_bag(str(args.demo_variations))))
         print(f'variations of the demo bags in {args.demo_variations}: {variations}')
+    if args.first_keyframes:
+        return run_first_keyframes(args, factory, title, variations)
+    print(f'evaluating {title}: {len(args.tasks)} tasks x {args.episodes} episodes x '
+          f'{len(args.seeds)} seeds x variants {args.variants}')
     results = evaluate(factory, tasks=args.tasks, episodes_per_task=args.episodes,
                        seeds=args.seeds, variants=args.variants, max_steps=args.max_steps,
                        progress=progress, variations=variations)
@@ -129,4 +136,30 @@ def run(args: argparse.Namespace) -> int:
                      + paired_markdown(rows, str(args.against), 'this evaluation'))
     print(paths['md'].read_text())
     print('wrote ' + ', '.join(str(p) for p in paths.values()))
+    return 0
+
+
+def run_first_keyframes(args: argparse.Namespace, factory, title: str, variations) -> int:
+    """--first-keyframes: the first-keyframe choices on seed 0's first LAYOUTS layouts."""
+    import json
+    from gnfactor_ros.sim.cell import SimCell
+    from gnfactor_ros.training.evaluate import episode_seed
+    from gnfactor_ros.training.first_keyframes import (choices_json, choices_markdown,
+                                                       first_keyframe_choices)
+    if args.first_keyframes < 0:
+        raise SystemExit(f'--first-keyframes {args.first_keyframes}: expected >= 1 layouts')
+    cell = SimCell(render='front' if getattr(factory, 'needs_images', True) else 'none')
+    try:
+        choices = first_keyframe_choices(
+            factory(cell), cell, tasks=args.tasks,
+            layouts=[episode_seed(0, e) for e in range(args.first_keyframes)],
+            variations=variations, progress=not args.no_progress)
+    finally:
+        cell.close()
+    args.out.mkdir(parents=True, exist_ok=True)
+    table = choices_markdown(choices, title)
+    (args.out / 'first_keyframes.md').write_text(table)
+    (args.out / 'first_keyframes.json').write_text(json.dumps(choices_json(choices), indent=1))
+    print(table)
+    print(f'wrote {args.out / "first_keyframes.md"}, {args.out / "first_keyframes.json"}')
     return 0

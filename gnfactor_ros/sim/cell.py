@@ -131,6 +131,14 @@ class SimCell:
         return nearest_grasp_flips(self.task.expert(self.physics.model, self.physics.data),
                                    self.physics.tcp_pose()[1])
 
+    def other_first_keyframes(self) -> list[tuple[int, ContinuousAction]]:
+        """(variation, expert first keyframe) of the other instructions the scene just reset
+        can follow (Task.other_first_keyframes), turned as expert_keyframes turns them."""
+        start = self.physics.tcp_pose()[1]
+        return [(v, nearest_grasp_flips([k], start)[0])
+                for v, k in self.task.other_first_keyframes(self.physics.model,
+                                                            self.physics.data)]
+
     def success(self) -> bool:
         return bool(self.task.success(self.physics.model, self.physics.data))
 

@@ -24,6 +24,8 @@ from gnfactor_ros.sim.recorder import EpisodeRecorder, keyframe_dict
 from gnfactor_ros.sim.tasks import task_class
 
 LOG = logging.getLogger(__name__)
+# An alternative instruction whose first keyframe is this close to the episode's adds nothing.
+ALTERNATIVE_MIN_DISTANCE_M = 0.02
 
 
 @dataclass(frozen=True)
@@ -47,11 +49,65 @@ def bag_name(task: str, variation: int, seed: int, variant: str = 'train') -> st
     return f'{task}_v{variation:02d}_s{seed:04d}{suffix}'
 
 
+def _scene_state(cell: SimCell) -> tuple[np.ndarray, ...]:
+    """What the cameras see of a reset cell: the placed bodies, colours and joint state."""
+    model, data = cell.physics.model, cell.physics.data
+    return (model.body_pos.copy(), model.body_quat.copy(), model.geom_rgba.copy(),
+            data.qpos.copy())
+
+
+def instruction_alternatives(cell: SimCell, task: str, variation: int, seed: int, *,
+                             variant: str = 'train') -> list[dict]:
+    """The other instructions that fit this episode's first observation, with the expert's
+    first keyframe for each: [{'variation', 'instruction', 'first_keyframe'}, ...].
+
+    Why: a layout is recorded with one instruction, so a policy can fit the first keyframe
+    (where the instruction alone picks the drawer, the tap, the target) from the layout and
+    never read the instruction. Measured on the shipped pair: on held-out layouts both sent
+    every instruction of a layout to the same drawer and the same tap (turn_tap 6 of 12 right,
+    exactly chance). Two sources, both with this episode's very first observation: the task's
+    other objects in this scene (another button's or block's colour: Task.
+    other_first_keyframes), and the cell reset with another variation and the same seed where
+    that gives the identical scene (bodies, colours, joints: open_drawer, turn_tap).
+    The cell is left reset to another variation: reset it before running the episode.
+    """
+    count = len(task_class(task).variations)
+    if count < 2:
+        return []
+    listeners, cell.listeners = cell.listeners, []     # no recorder sees these resets
+    try:
+        cell.reset(task, variation, seed, variant)
+        scene = _scene_state(cell)
+        first = cell.expert_keyframes()[0]
+        instance = cell.task
+        candidates = list(cell.other_first_keyframes())     # other objects in this scene
+        for other in range(count):
+            if other == variation or any(v == other for v, _ in candidates):
+                continue
+            cell.reset(task, other, seed, variant)
+            if not all(np.array_equal(a, b) for a, b in zip(scene, _scene_state(cell))):
+                continue
+            candidates.append((other, cell.expert_keyframes()[0]))
+        found = []
+        for other, keyframe in candidates:
+            if np.linalg.norm(np.asarray(keyframe.position) - np.asarray(first.position)) \
+                    < ALTERNATIVE_MIN_DISTANCE_M:
+                continue                    # the same first keyframe: nothing to contrast
+            found.append({'variation': other, 'instruction': instance.instruction(other),
+                          'first_keyframe': keyframe_dict(keyframe)})
+        return found
+    finally:
+        cell.listeners = listeners
+
+
 def run_expert_episode(cell: SimCell, task: str, variation: int, seed: int, *,
                        variant: str = 'train', bag: Path | None = None,
                        orbit: bool = True) -> EpisodeResult:
-    """Reset, execute the expert's keyframes, check success; record a bag when `bag` is set."""
+    """Reset, execute the expert's keyframes, check success; record a bag when `bag` is set
+    (its /sim/episode record also lists the instruction_alternatives of its first frame)."""
     recorder = None
+    alternatives = instruction_alternatives(cell, task, variation, seed, variant=variant) \
+        if bag is not None else []
     if bag is not None:
         recorder = EpisodeRecorder(cell, bag, orbit=orbit)
         cell.listeners = [recorder]
@@ -71,7 +127,8 @@ def run_expert_episode(cell: SimCell, task: str, variation: int, seed: int, *,
                 'task': task, 'variation': variation, 'variant': variant, 'seed': seed,
                 'instruction': cell.instruction, 'success': success,
                 'duration_s': round(cell.physics.time, 3), 'camera_frames': recorder.frames,
-                'expert_keyframes': [keyframe_dict(k) for k in keyframes]})
+                'expert_keyframes': [keyframe_dict(k) for k in keyframes],
+                'instruction_alternatives': alternatives})
     finally:
         cell.listeners = []
     return EpisodeResult(task, variation, variant, seed, cell.instruction, success,

@@ -67,6 +67,11 @@ class DatasetConfig:
     # without. The policy repeats the keyframe it has just reached: the last frames before an
     # arrival (target: that keyframe) look like the next step's first frame. Off until fixed.
     demo_stride: int = 0
+    # Instruction-contrastive first steps (training/extract.py): the first frame once more per
+    # other instruction it can follow, with that instruction's first keyframe. Bags recorded
+    # by `gnfactor sim record` list them; the shipped pair (without) sent every instruction of
+    # a held-out layout to the same drawer and the same tap.
+    instruction_alternatives: bool = True
     teacher_device: str = 'cpu'
 
     def __post_init__(self) -> None:
@@ -80,6 +85,9 @@ class DatasetConfig:
         require(isinstance(self.demo_stride, int) and not isinstance(self.demo_stride, bool)
                 and self.demo_stride >= 0,
                 f'dataset.demo_stride={self.demo_stride!r}: expected an int >= 0 (0 = off)')
+        require(isinstance(self.instruction_alternatives, bool),
+                f'dataset.instruction_alternatives={self.instruction_alternatives!r}: expected '
+                'true or false')
         require(isinstance(self.feature_pool, int) and self.feature_pool >= 1,
                 f'dataset.feature_pool={self.feature_pool!r}: expected an int >= 1')
         require(isinstance(self.camera, str) and bool(self.camera.strip()),
@@ -96,6 +104,8 @@ class DatasetConfig:
         values = dataclasses.asdict(self)
         if not values['demo_stride']:
             del values['demo_stride']       # off: caches built before it existed stay valid
+        if not values['instruction_alternatives']:
+            del values['instruction_alternatives']
         return {k: v for k, v in values.items() if k not in _NOT_IDENTITY}
 
 

@@ -13,6 +13,12 @@ after a step's first frame and before its keyframe is a sample too: the observat
 frame, the step's keyframe as the target, no target views (the field's views exist at rest
 frames only). Their ids add the frame: '<bag>-<step>-f<frame>'.
 
+With DatasetConfig.instruction_alternatives (the default), a bag whose /sim/episode record lists
+instruction_alternatives (sim/demos.py: other instructions its first frame can follow, and the
+expert's first keyframe for each) gives one more sample per alternative: step 0's observation,
+the other instruction, that keyframe as the target, no target views. Ids add the variation:
+'<bag>-000-i<variation>'. Bags without the list (a real cell's) give what they always gave.
+
 The front cloud is the keyframe pipeline's frame -> cloud stage (suite.keyframe_pipeline) with
 the default DepthClip, the deprojection the cell's camera_ingest and the evaluation run; a frame
 with no depth left is kept as an empty sample (allow_empty), as before, so the cached samples
@@ -65,26 +71,27 @@ def _ignore_collision(expert: list[dict], steps: tuple) -> list[bool]:
 
 
 def _read_stamps(path: Path, cameras: list[str], policy: str,
-                 stamps: set[int]) -> tuple[dict, dict, list[dict]]:
-    """(images[stamp][topic] = msg, object descriptions, expert keyframes) in one bag pass."""
+                 stamps: set[int]) -> tuple[dict, dict, dict]:
+    """(images[stamp][topic] = msg, object descriptions, the /sim/episode record) in one bag
+    pass."""
     wanted = {topics.depth_topic(policy), topics.OBJECT_DESCRIPTIONS, topics.EPISODE}
     for name in [policy, *cameras]:
         wanted |= {topics.color_topic(name), topics.color_info_topic(name),
                    topics.segmentation_topic(name)}
     images: dict[int, dict[str, object]] = {s: {} for s in stamps}
     descriptions: dict[int, str] = {}
-    expert: list[dict] = []
+    record: dict = {}
     for item in read_messages(path, wanted):
         if item.topic == topics.OBJECT_DESCRIPTIONS:
             descriptions = {int(k): str(v) for k, v in (yaml.safe_load(item.msg.data)
                                                         or {}).items()}
         elif item.topic == topics.EPISODE:
-            expert = list((yaml.safe_load(item.msg.data) or {}).get('expert_keyframes') or [])
+            record = yaml.safe_load(item.msg.data) or {}
         else:
             stamp = messages.stamp_ns(item.msg)
             if stamp in images:
                 images[stamp][item.topic] = item.msg
-    return images, descriptions, expert
+    return images, descriptions, record
 
 
 def _depth_metres(msg: object) -> np.ndarray:
@@ -98,6 +105,23 @@ def _choose(names: list[str], keep: int) -> list[str]:
     if keep == 0 or len(names) <= keep:
         return names
     return [names[i] for i in np.unique(np.linspace(0, len(names) - 1, keep).round().astype(int))]
+
+
+def _alternative_sample(entry: dict, arrays: dict[str, np.ndarray],
+                        alternative: dict) -> tuple[dict, dict[str, np.ndarray]]:
+    """The first step's observation with another instruction and that instruction's first
+    keyframe (sim/demos.py instruction_alternatives); no target views: the field learns the
+    scene from the step's own sample, and the two would pull on it alike."""
+    keyframe = alternative['first_keyframe']
+    views = {k: v[:0] for k, v in arrays.items() if k.startswith('view_')}
+    return ({**entry, 'id': f'{entry["id"]}-i{int(alternative["variation"]):02d}',
+             'instruction': str(alternative['instruction']), 'instruction_alternative': True,
+             'keyframe_position': [float(v) for v in keyframe['position']],
+             'keyframe_quaternion': [float(v) for v in keyframe['quaternion_xyzw']],
+             'keyframe_gripper_open': bool(keyframe['gripper_open']),
+             'keyframe_ignore_collision': bool(keyframe['ignore_collision']),
+             'views': [], 'view_stamps': [], 'feature_ids': []},
+            {**arrays, **views})
 
 
 def extract_bag(path: Path, name: str, config, teacher: Teacher,
@@ -123,8 +147,10 @@ def extract_bag(path: Path, name: str, config, teacher: Teacher,
     stamps = [int(episode.stamps_ns[f]) for _, f, _ in observations]
     cameras = sorted(t[1:-len(_COLOR_SUFFIX)] for t in bag_topics(path)
                      if t.endswith(_COLOR_SUFFIX) and t != topics.color_topic(policy))
-    images, descriptions, expert = _read_stamps(path, cameras, policy, set(stamps))
-    ignore = _ignore_collision(expert, demo.steps)
+    images, descriptions, record = _read_stamps(path, cameras, policy, set(stamps))
+    ignore = _ignore_collision(list(record.get('expert_keyframes') or []), demo.steps)
+    alternatives = list(record.get('instruction_alternatives') or []) \
+        if config.instruction_alternatives else []
     needs_segmentation = teacher.needs_segmentation
     instruction = demo.instruction if teacher.uses_instruction else ''
     front = calibration.cameras[policy]
@@ -180,6 +206,9 @@ def extract_bag(path: Path, name: str, config, teacher: Teacher,
                                              for c in chosen]).reshape(-1, 4, 4),
             'view_stamps': np.array([stamp] * len(chosen), dtype=np.int64)}
         pending.append((entry, arrays))
+        if step == 0 and not augmented:
+            pending += [_alternative_sample(entry, arrays, alternative)
+                        for alternative in alternatives]
     if skipped:
         LOG.info('bag %s: %d views without segmentation at their stamp left out (teacher %s '
                  'needs it)', name, skipped, teacher.backend)

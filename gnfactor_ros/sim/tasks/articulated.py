@@ -114,7 +114,15 @@ class PushButton(Task):
         return self.pressed >= self.PRESSED_M
 
     def expert(self, model, data) -> list[ContinuousAction]:
-        cap = data.geom(f'{self.buttons[0].key}/cap')
+        return self._press(data, 0)
+
+    def other_first_keyframes(self, model, data) -> list[tuple[int, ContinuousAction]]:
+        return [(BUTTON_COLOURS.index(colour), self._press(data, i)[0])
+                for i, colour in enumerate(self.colours) if i > 0]
+
+    def _press(self, data, index: int) -> list[ContinuousAction]:
+        """Above button `index`, close, press its cap, back above (button 0 is the target)."""
+        cap = data.geom(f'{self.buttons[index].key}/cap')
         top = cap.xpos - 0.009 * DOWN                   # the cap's top face centre
         rotation = top_down(0.0)
         # Closed fingertips are 1.8 cm beyond the TCP: press the cap 1 cm down (travel 1.4 cm).

@@ -142,6 +142,14 @@ class Task(ABC):
     def instruction(self, variation: int) -> str:
         return self.template.format(self.variations[self._check(variation)])
 
+    def other_first_keyframes(self, model: mujoco.MjModel,
+                              data: mujoco.MjData) -> list[tuple[int, ContinuousAction]]:
+        """(variation, first keyframe) of the OTHER instructions this very scene can follow:
+        another button's or block's colour present in it (push_button, put_block_in_box).
+        Default none. Used to record instruction-contrastive first steps (sim/demos.py)."""
+        del model, data
+        return []
+
     def _check(self, variation: int) -> int:
         if not 0 <= variation < len(self.variations):
             raise ValueError(f'{self.name}: variation {variation}, expected 0..'

@@ -228,6 +228,13 @@ class PutBlockInBox(Task):
         inside = np.all(np.abs(centre[:2] - box[:2]) <= self.INNER / 2.0)
         return bool(inside and centre[2] < self.top_z + 0.045)
 
+    def other_first_keyframes(self, model, data) -> list[tuple[int, ContinuousAction]]:
+        out = []
+        for key, colour in zip(self.keys[1:], self.colours[1:]):
+            centre, yaw = block_pose(model, data, key)
+            out.append((BLOCK_COLOURS.index(colour), pick(centre, yaw, self.size, 0.0)[0]))
+        return out
+
     def expert(self, model, data) -> list[ContinuousAction]:
         centre, yaw = block_pose(model, data, self.keys[0])
         steps = pick(centre, yaw, self.size, 0.0)
