@@ -8,6 +8,7 @@ where nothing caught it. These tests send the signal at the earliest moment a us
 import os
 import signal
 import subprocess
+import sys
 
 import pytest
 
@@ -73,3 +74,40 @@ def test_a_node_stopped_right_at_its_start_up_line_exits_cleanly(tmp_path, sig):
     assert READY in output, output[-2000:]
     assert code == 0, f'exit {code} after {sig.name}:\n{output[-2000:]}'
     assert f'stopping on {sig.name}' in output, output[-2000:]
+
+
+STUCK_NODE = '''
+import sys, time
+from gnfactor_ros.nodes.camera_ingest import CameraIngestNode
+from gnfactor_ros.ros.node import run_node
+
+class StuckCleanUp(CameraIngestNode):
+    EXIT_BOUND_S = 3.0
+
+    def destroy_node(self):
+        print('clean-up stuck', flush=True)
+        time.sleep(600)
+
+sys.exit(run_node(StuckCleanUp, sys.argv[1:]))
+'''
+
+
+def test_a_node_whose_clean_up_hangs_still_ends_within_its_exit_bound(tmp_path):
+    """A stopped node must not linger (a launcher killed with SIGKILL relies on it): past
+    EXIT_BOUND_S the kernel's SIGALRM ends the process wherever its exit hangs."""
+    env = ros_environment(private_domain_id(), tmp_path)
+    node = subprocess.Popen([sys.executable, '-c', STUCK_NODE, '--ros-args'], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        lines = []
+        for line in node.stdout:
+            lines.append(line)
+            if 'camera_ingest]: camera' in line:       # its start-up line: spinning
+                break
+        node.send_signal(signal.SIGTERM)
+        output = ''.join(lines) + node.communicate(timeout=60)[0]
+    finally:
+        if node.poll() is None:
+            node.kill()
+    assert node.returncode == -signal.SIGALRM, output[-2000:]
+    assert 'stopping on SIGTERM' in output and 'clean-up stuck' in output, output[-2000:]

@@ -25,6 +25,10 @@ MATCH_PERIOD_S = 0.25
 
 
 class BagRecord(SuiteNode):
+    # The stop writes the queued backlog and the metadata: a bound that cut it would lose
+    # the recording, so it is only a last resort here.
+    EXIT_BOUND_S = 300.0
+
     def __init__(self) -> None:
         super().__init__('bag_record', BagRecordConfig)
         try:

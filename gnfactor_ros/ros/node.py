@@ -15,6 +15,8 @@
 from __future__ import annotations
 
 import importlib
+import math
+import signal
 import time
 import traceback
 from typing import Any, Callable, TypeVar
@@ -41,6 +43,11 @@ from gnfactor_ros.suite.waiting import InputWatch
 C = TypeVar('C')
 LOG_EVERY_S = 2.0
 SPIN_TIMEOUT_S = 0.1        # how long a stop request can wait for the loop to see it
+# Once a node has stopped spinning, its process ends within this even if the clean-up or the
+# interpreter's exit hangs: the kernel's SIGALRM ends it. Seen once under a load of 6 on the
+# 2-core VM: a policy node logged 'stopping on SIGTERM' (its launcher killed) and was still
+# there 90 s later; a node must never outlive its launcher on a real cell.
+EXIT_BOUND_S = 20
 
 
 def message_class(msgtype: str) -> type:
@@ -55,6 +62,8 @@ class StartupError(RuntimeError):
 
 class SuiteNode(Node):
     """rclpy Node + config from parameters + raw typestore I/O + throttled rejection + health."""
+
+    EXIT_BOUND_S: float | None = EXIT_BOUND_S     # run_node: seconds from the stop to the exit
 
     def __init__(self, node_name: str, config_cls: type[C], *,
                  diagnostics_period_s: float = 1.0) -> None:
@@ -223,7 +232,11 @@ def run_node(factory: Callable[[], SuiteNode], args: list[str] | None = None) ->
     rclpy starts without its signal handlers: StopSignals turns the first Ctrl-C or SIGTERM
     into a flag this loop reads (at most one spin timeout later), so a stop never raises in
     the middle of a callback or of the clean-up (see ros/stop_signals.py for the measured race).
+    From the end of spinning, the process has the factory's EXIT_BOUND_S seconds to exit
+    (clean-up and interpreter exit) before SIGALRM's default action ends it (None: no bound,
+    for a caller whose process goes on).
     """
+    exit_bound_s = getattr(factory, 'EXIT_BOUND_S', EXIT_BOUND_S)
     keep_freed_memory()          # runtime.py: freed tensors stay in the process (hot paths)
     stop = StopSignals()
     stop.install()
@@ -246,6 +259,10 @@ def run_node(factory: Callable[[], SuiteNode], args: list[str] | None = None) ->
         code = 0                 # a second Ctrl-C, or a context shut down from outside
     finally:
         stop.ignore()
+        if exit_bound_s is not None:
+            # Left armed through the interpreter's exit: a hang there is bounded too.
+            signal.signal(signal.SIGALRM, signal.SIG_DFL)
+            signal.alarm(max(1, math.ceil(exit_bound_s)))
         executor.shutdown()
         if node is not None:
             node.destroy_node()
