@@ -58,13 +58,20 @@ def test_a_scene_that_changes_with_the_instruction_has_no_alternatives(cell):
     assert instruction_alternatives(cell, 'stack_blocks', 0, SEED) == []
 
 
-def test_the_recorded_alternatives_become_first_step_samples(cell, tmp_path):
-    (result,) = record_demos('turn_tap', 1, tmp_path / 'bags', orbit=False, progress=False,
-                             cell=cell)
+@pytest.fixture(scope='module')
+def tap_demo(cell, tmp_path_factory):
+    (result,) = record_demos('turn_tap', 1, tmp_path_factory.mktemp('bags'), orbit=False,
+                             progress=False, cell=cell)
+    return result
+
+
+def test_the_recorded_alternatives_become_first_step_samples(tap_demo, tmp_path):
+    result = tap_demo
     record = yaml.safe_load(custom_data(result.bag)['episode'])
     (alternative,) = record['instruction_alternatives']
     assert alternative['instruction'] == 'turn the right tap'
-    cache = build_dataset(result.bag, tmp_path / 'cache', DatasetConfig(), progress=False)
+    cache = build_dataset(result.bag, tmp_path / 'cache',
+                          DatasetConfig(instruction_alternatives=True), progress=False)
     ids = cache.samples
     own, extra = ids.index('turn_tap_v00_s0000-000'), ids.index('turn_tap_v00_s0000-000-i01')
     assert sum('-i' in i for i in ids) == 1
@@ -79,10 +86,10 @@ def test_the_recorded_alternatives_become_first_step_samples(cell, tmp_path):
     assert abs(entry['keyframe_position'][1] - cache.entry(own)['keyframe_position'][1]) > 0.2
     assert set(cache.instructions) == {'turn the left tap', 'turn the right tap'}
 
-    off = build_dataset(result.bag, tmp_path / 'cache_off',
-                        DatasetConfig(instruction_alternatives=False), progress=False)
-    assert off.samples == [i for i in ids if '-i' not in i]
+    off = build_dataset(result.bag, tmp_path / 'cache_off', DatasetConfig(), progress=False)
+    assert off.samples == [i for i in ids if '-i' not in i]       # the default: off
     assert off.manifest_hash != cache.manifest_hash
+    assert 'instruction_alternatives' not in DatasetConfig().identity()   # old caches stay valid
 
 
 def test_the_setting_must_be_a_bool():
@@ -131,3 +138,14 @@ def test_eval_first_keyframes_command_writes_the_table(tmp_path, capsys):
     table = (tmp_path / 'first_keyframes.md').read_text()
     assert '| **all** | 2 | 2 (100%) | 0 | 0 | 0 |' in table
     assert 'first_keyframes.json' in capsys.readouterr().out
+
+
+def test_gnfactor_train_takes_them_when_asked(tap_demo, tmp_path):
+    from gnfactor_ros.cli.main import main
+    from gnfactor_ros.training.cache import DatasetCache
+    assert main(['train', '--config', 'cpu', '--bags', str(tap_demo.bag), '--out',
+                 str(tmp_path / 'run'), '--steps', '1', '--instruction-alternatives',
+                 '--baseline', 'peract', '--no-progress']) == 0
+    cache = DatasetCache(tmp_path / 'run' / 'cache')
+    assert 'turn_tap_v00_s0000-000-i01' in cache.samples
+    assert cache.config.instruction_alternatives

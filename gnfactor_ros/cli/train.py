@@ -55,6 +55,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='teacher backend for the feature targets (dataset cache)')
     parser.add_argument('--teacher-model', default=dataset('teacher_model'),
                         help="the teacher's model folder / hub id")
+    parser.add_argument('--instruction-alternatives', action='store_true',
+                        help="also train on each demo's first frame with the other instructions "
+                             "it can follow (bags from `gnfactor sim record` list them; off: "
+                             'they cost success with the cpu recipe, bench/RESULTS.md)')
     parser.add_argument('--fresh', action='store_true',
                         help='start from scratch even if OUT/checkpoints/last.pt exists')
     parser.add_argument('--no-progress', action='store_true', help='no progress bars')
@@ -71,7 +75,8 @@ def run(args: argparse.Namespace) -> int:
         device=args.device, baseline=args.baseline or '', num_rays=args.rays,
         augment=not args.no_augment, first_step_weight=args.first_step_weight)
     dataset_config = DatasetConfig(model_config=str(args.config), teacher=args.teacher,
-                                   teacher_model=args.teacher_model)
+                                   teacher_model=args.teacher_model,
+                                   instruction_alternatives=args.instruction_alternatives)
     train_from_bags(config, args.bags, args.cache or args.out / 'cache', dataset_config,
                     resume=not args.fresh, progress=not args.no_progress)
     return 0

@@ -68,10 +68,12 @@ class DatasetConfig:
     # arrival (target: that keyframe) look like the next step's first frame. Off until fixed.
     demo_stride: int = 0
     # Instruction-contrastive first steps (training/extract.py): the first frame once more per
-    # other instruction it can follow, with that instruction's first keyframe. Bags recorded
-    # by `gnfactor sim record` list them; the shipped pair (without) sent every instruction of
-    # a held-out layout to the same drawer and the same tap.
-    instruction_alternatives: bool = True
+    # other instruction it can follow, with that instruction's first keyframe (bags recorded
+    # by `gnfactor sim record` list them). Off: with the shipped recipe (PerAct, 5000 steps,
+    # 80 demos/task) they cost closed-loop success (27.6% vs 35.3%, 450 episodes) and did not
+    # make the policy follow the instruction (first keyframes on target 41% vs 54%): the
+    # heads' language input is too weak to separate the contrasted samples (bench/RESULTS.md).
+    instruction_alternatives: bool = False
     teacher_device: str = 'cpu'
 
     def __post_init__(self) -> None:

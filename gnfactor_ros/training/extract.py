@@ -13,7 +13,7 @@ after a step's first frame and before its keyframe is a sample too: the observat
 frame, the step's keyframe as the target, no target views (the field's views exist at rest
 frames only). Their ids add the frame: '<bag>-<step>-f<frame>'.
 
-With DatasetConfig.instruction_alternatives (the default), a bag whose /sim/episode record lists
+With DatasetConfig.instruction_alternatives (off by default), a bag whose /sim/episode record lists
 instruction_alternatives (sim/demos.py: other instructions its first frame can follow, and the
 expert's first keyframe for each) gives one more sample per alternative: step 0's observation,
 the other instruction, that keyframe as the target, no target views. Ids add the variation:
