@@ -69,9 +69,9 @@ class DatasetConfig:
     demo_stride: int = 0
     # Instruction-contrastive first steps (training/extract.py): the first frame once more per
     # other instruction it can follow, with that instruction's first keyframe (bags recorded
-    # by `gnfactor sim record` list them). Off: with the shipped recipe (PerAct, 5000 steps,
-    # 80 demos/task) they cost closed-loop success (27.6% vs 35.3%, 450 episodes) and did not
-    # make the policy follow the instruction (first keyframes on target 41% vs 54%): the
+    # by `gnfactor sim record` list them). Off: with the shipped recipe (5000 steps, 80
+    # demos/task, 450 episodes) PerAct fell to 27.6% (35.3% without) and GNFactor stayed at
+    # 28.2%; only GNFactor's drawers learned the instruction (open_drawer 73% vs 39%): the
     # heads' language input is too weak to separate the contrasted samples (bench/RESULTS.md).
     instruction_alternatives: bool = False
     teacher_device: str = 'cpu'
