@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from gnfactor_ros.bench.learning import (comparison_markdown, late_mean, LearningBenchConfig,
+from gnfactor_ros.bench.learning import (comparison_markdown, dataset_config, late_mean,
+                                         LearningBenchConfig,
                                          ratio_text, record_training_demos, run_learning_bench,
                                          ship)
 from gnfactor_ros.cli.main import main
@@ -170,3 +171,10 @@ def test_bad_settings_are_named(capsys):
         LearningBenchConfig(demos_per_task=2, orbit_demos_per_task=3)
     assert main(['bench', 'learning', 'voxelizer']) == 2
     assert 'runs alone' in capsys.readouterr().err
+
+
+def test_both_policies_train_on_the_instruction_alternatives_when_asked(tmp_path):
+    plain = dataset_config(LearningBenchConfig(out=tmp_path))
+    contrastive = dataset_config(LearningBenchConfig(out=tmp_path, instruction_alternatives=True))
+    assert not plain.instruction_alternatives and contrastive.instruction_alternatives
+    assert contrastive.identity() != plain.identity()          # a cache of its own

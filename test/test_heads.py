@@ -320,3 +320,47 @@ def test_rotation_candidates_rank_whole_rotations_by_their_joint_log_probability
         rotation_candidates(logits, 73)
     with pytest.raises(ValueError, match=r'shape \(2, 72\)'):
         rotation_candidates(logits[:, 0], 3)
+
+
+def test_whitened_film_input_gives_near_identical_instructions_distinct_codes():
+    # One task's instructions differ by a word (left vs right tap): their mean tokens have a
+    # cosine near 0.98, so a linear map of them barely tells them apart. Whitened over the
+    # training instructions, every instruction gets a code of the same length, equally far apart.
+    from gnfactor_ros.model.heads import LanguageFiLM, masked_token_mean
+    torch.manual_seed(2)
+    film = LanguageFiLM(language_dim=16, channels=3, whitened=True)
+    assert film.project.in_features == 32                              # pooled + whitened
+    shared = torch.randn(16) * 5
+    tokens = shared + 0.5 * torch.randn(4, 6, 16)                      # (I, L, D)
+    mask = torch.ones(4, 6, dtype=torch.bool)
+    mask[1, 4:] = False
+    pooled = masked_token_mean(tokens, mask)                           # (I, D)
+    cosine = torch.nn.functional.cosine_similarity(pooled[0], pooled[1], dim=0)
+    assert cosine > 0.95
+    before = film.film_input(pooled)
+    assert torch.equal(before[:, 16:], torch.zeros(4, 16))            # not fitted: no extra input
+    assert film.set_instruction_statistics(pooled) == 3               # I - 1 directions
+    codes = film.film_input(pooled)[:, 16:]                            # (I, D)
+    assert torch.equal(film.film_input(pooled)[:, :16], pooled)
+    gram = codes @ codes.T / 4                                         # identity covariance
+    assert torch.allclose(gram, torch.eye(4) - 0.25, atol=1e-4), gram
+    raw_gap = (pooled[0] - pooled[1]).norm() / pooled.norm(dim=1).mean()
+    code_gap = (codes[0] - codes[1]).norm() / codes.norm(dim=1).mean()
+    assert code_gap > 5 * raw_gap, (raw_gap, code_gap)
+    with pytest.raises(ValueError, match=r'\(1, 16\).*I >= 2'):
+        film.set_instruction_statistics(pooled[:1])
+    with pytest.raises(ValueError, match=r'\(4, 8\)'):
+        film.set_instruction_statistics(pooled[:, :8])
+    with pytest.raises(RuntimeError, match='film_input whitened'):
+        LanguageFiLM(language_dim=16, channels=3).set_instruction_statistics(pooled)
+
+
+def test_film_input_config_is_checked():
+    import dataclasses
+    from gnfactor_ros.model.config import ConfigError, load_config
+    heads = load_config('cpu').heads
+    with pytest.raises((ValueError, ConfigError), match="film_input='mean'"):
+        dataclasses.replace(heads, film_input='mean')
+    with pytest.raises((ValueError, ConfigError), match='needs heads.language_film'):
+        dataclasses.replace(heads, language_film=False, film_input='whitened')
+    assert load_config('paper').heads.film_input == 'pooled'

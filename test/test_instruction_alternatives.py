@@ -53,6 +53,24 @@ def test_other_objects_of_the_scene_give_their_colour_and_their_place(cell):
         assert alternative['first_keyframe']['gripper_open']
 
 
+def test_slide_block_offers_every_other_target_pushed_from_its_far_side(cell):
+    # The block is a cube facing its goal: reset with another colour, the same seed gives the
+    # same scene turned by a multiple of 90 degrees, and the expert starts where we say.
+    found = instruction_alternatives(cell, 'slide_block', 1, SEED)
+    assert sorted(a['variation'] for a in found) == [0, 2, 3]
+    cell.reset('slide_block', 1, SEED)
+    block = cell.physics.data.body('block').xpos[:2].copy()
+    for alternative in found:
+        colour = cell.task.variations[alternative['variation']]
+        assert alternative['instruction'] == f'slide the block to the {colour} target'
+        target = cell.physics.model.body(f'{colour}_target').pos[:2].copy()
+        start = np.asarray(alternative['first_keyframe']['position'])
+        assert np.dot(start[:2] - block, target - block) < 0          # behind the block
+        cell.reset('slide_block', alternative['variation'], SEED)
+        np.testing.assert_allclose(start, cell.expert_keyframes()[0].position, atol=1e-6)
+        cell.reset('slide_block', 1, SEED)
+
+
 def test_a_scene_that_changes_with_the_instruction_has_no_alternatives(cell):
     # stack_blocks colours its blocks by the instruction: no other instruction fits the frame.
     assert instruction_alternatives(cell, 'stack_blocks', 0, SEED) == []

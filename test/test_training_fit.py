@@ -92,3 +92,27 @@ def test_training_logs_the_field_share_and_stores_feature_statistics(fitted):
     # Unit-norm teacher vectors: a per-channel std far below 1, which standardizing undoes.
     assert float(std.median()) < 0.2
     assert result.logs['lr'] < load_config('cpu').optim.lr      # cosine-decayed at the end
+
+
+def test_a_whitened_film_is_fitted_to_the_training_instructions_and_travels_in_the_checkpoint(
+        fitted, tmp_path):
+    import dataclasses
+    from gnfactor_ros.model.heads import masked_token_mean
+    cache, _, _ = fitted
+    cpu = load_config('cpu')
+    model = dataclasses.replace(cpu, heads=dataclasses.replace(
+        cpu.heads, language_film=True, film_input='whitened'))
+    dataset = TrainingDataset(cache, model, augment=None, seed=0)
+    tokens, mask = dataset.instruction_tokens()                       # (I, L, D), (I, L)
+    assert tokens.shape[0] == 2                                       # the drawer's and the tap's
+    config = TrainConfig(model_config=model, out=tmp_path / 'run', steps=2, augment=False,
+                         checkpoint_every=2, render_every=0, log_every=1)
+    result = train(config, dataset, progress=False)
+    policy, _ = load_checkpoint(result.checkpoint)
+    film = policy.language_film
+    pooled = masked_token_mean(tokens, mask)
+    assert torch.allclose(film.instruction_mean, pooled.mean(0), atol=1e-6)
+    codes = film.film_input(pooled)[:, pooled.shape[1]:]              # (2, D)
+    # Two instructions: one direction, each one standard deviation from their mean.
+    assert torch.allclose(codes.norm(dim=1), torch.ones(2), atol=1e-4), codes.norm(dim=1)
+    assert torch.allclose(codes[0], -codes[1], atol=1e-5)

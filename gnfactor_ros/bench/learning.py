@@ -58,6 +58,9 @@ class LearningBenchConfig:
     max_steps: int = 10                    # keyframe steps per episode (demos use 4-8)
     variations: str = 'demos'              # 'demos': those the training bags cover; 'all'
     heldout_per_task: int = 1              # held-out demo bags per task (offline metrics)
+    # The training set also holds each first frame once per other instruction it can follow
+    # (DatasetConfig.instruction_alternatives; the bags must come from `gnfactor sim record`).
+    instruction_alternatives: bool = False
     device: str = 'cpu'
     seed: int = 0
     progress: bool = True
@@ -193,7 +196,6 @@ def record_training_demos(config: LearningBenchConfig) -> Path:
 def train_policy(config: LearningBenchConfig, name: str):
     """Train (or resume to the end) one of the two policies; returns its TrainResult."""
     from gnfactor_ros.model.config import load_config
-    from gnfactor_ros.training.dataset import DatasetConfig
     from gnfactor_ros.training.pipeline import train_from_bags
     from gnfactor_ros.training.trainer import TrainConfig
     train_config = TrainConfig(
@@ -203,8 +205,14 @@ def train_policy(config: LearningBenchConfig, name: str):
         checkpoint_every=max(1, min(config.curve_every, config.steps)),
         render_every=max(1, min(500, config.steps)))
     return train_from_bags(train_config, config.bags, config.out / 'cache',
-                           DatasetConfig(model_config=config.model_config),
-                           progress=config.progress)
+                           dataset_config(config), progress=config.progress)
+
+
+def dataset_config(config: LearningBenchConfig):
+    """The DatasetConfig both policies train on (one cache: they differ only in the field)."""
+    from gnfactor_ros.training.dataset import DatasetConfig
+    return DatasetConfig(model_config=config.model_config,
+                         instruction_alternatives=config.instruction_alternatives)
 
 
 def evaluate_policy(config: LearningBenchConfig, name: str, checkpoint: Path,

@@ -159,8 +159,15 @@ class HeadsConfig:
     # masked mean of the language tokens) before Q_trans and the read-out. False (paper): the
     # language reaches Q_trans only through v_PT, linearly and at the Perceiver's patch scale.
     language_film: bool = False
+    # What the FiLM reads: 'pooled', the instruction's mean token; 'whitened', that and its
+    # copy whitened over the training instructions (LanguageFiLM.set_instruction_statistics).
+    film_input: str = 'pooled'
 
     def __post_init__(self) -> None:
+        _require(self.film_input in ('pooled', 'whitened'),
+                 f"heads.film_input={self.film_input!r}: expected 'pooled' or 'whitened'")
+        _require(self.film_input == 'pooled' or self.language_film,
+                 f'heads.film_input={self.film_input!r} needs heads.language_film true')
         _require(self.action_features in ('global', 'local'),
                  f"heads.action_features={self.action_features!r}: expected 'global' or 'local'")
         _require(self.rotation_bins > 0 and 360 % self.rotation_bins == 0,

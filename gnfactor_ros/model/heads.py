@@ -151,12 +151,54 @@ class LanguageFiLM(nn.Module):
     select the volume's channels. Zero-initialized: training starts from the unconditioned heads.
     """
 
-    def __init__(self, language_dim: int, channels: int) -> None:
+    def __init__(self, language_dim: int, channels: int, whitened: bool = False) -> None:
         super().__init__()
         self.channels = channels
-        self.project = nn.Linear(language_dim, 2 * channels)
+        self.whitened = whitened
+        # whitened: the projection also reads the pooled instruction whitened over the training
+        # instructions (set_instruction_statistics; both buffers travel in the checkpoint).
+        # Why: one task's instructions have mean-token cosines of 0.93-0.98 (left vs right tap),
+        # so a linear map of the raw mean gives them FiLM outputs 10x closer than two tasks'
+        # (1.2-1.5 vs 14-17). With these buffers at zero (never set) the extra input is zero.
+        if whitened:
+            self.register_buffer('instruction_mean', torch.zeros(language_dim))
+            self.register_buffer('instruction_whitening', torch.zeros(language_dim, language_dim))
+        self.project = nn.Linear(language_dim * (2 if whitened else 1), 2 * channels)
         nn.init.zeros_(self.project.weight)
         nn.init.zeros_(self.project.bias)
+
+    @torch.no_grad()
+    def set_instruction_statistics(self, pooled: torch.Tensor) -> int:
+        """pooled (I, D): the masked mean tokens of the I distinct training instructions.
+
+        Sets the whitening x -> W (x - mean): W's rows are the principal directions of the
+        centred instructions scaled to unit variance; directions with a singular value below
+        1e-4 of the largest are left at zero (they carry no instruction, only float noise).
+        Returns the number of directions kept (at most I - 1).
+        """
+        if not self.whitened:
+            raise RuntimeError('set_instruction_statistics needs heads.film_input whitened')
+        features = self.instruction_mean.shape[0]
+        if pooled.dim() != 2 or pooled.shape[1] != features or pooled.shape[0] < 2:
+            raise ValueError(f'instruction embeddings {tuple(pooled.shape)}: expected (I, '
+                             f'{features}) with I >= 2 distinct instructions')
+        pooled = pooled.double().cpu()
+        mean = pooled.mean(dim=0)                                              # (D,)
+        _, singular, directions = torch.linalg.svd(pooled - mean, full_matrices=False)
+        keep = singular > 1e-4 * singular[0]                                   # (K,)
+        scale = (pooled.shape[0] ** 0.5) / singular[keep]                      # (K,) 1 / std
+        whitening = torch.zeros(features, features, dtype=torch.float64)
+        whitening[:int(keep.sum())] = directions[keep] * scale[:, None]        # (K, D) rows
+        self.instruction_mean.copy_(mean)
+        self.instruction_whitening.copy_(whitening)
+        return int(keep.sum())
+
+    def film_input(self, pooled: torch.Tensor) -> torch.Tensor:
+        """pooled (B, D) -> the projection's input (B, D), or (B, 2 D) with its whitened copy."""
+        if not self.whitened:
+            return pooled
+        centred = pooled - self.instruction_mean.to(pooled.dtype)
+        return torch.cat([pooled, centred @ self.instruction_whitening.to(pooled.dtype).T], dim=1)
 
     def forward(self, volume: torch.Tensor | Sequence[torch.Tensor], lang_tokens: torch.Tensor,
                 lang_mask: torch.Tensor | None) -> torch.Tensor:
@@ -175,7 +217,7 @@ class LanguageFiLM(nn.Module):
             raise ValueError(f'LanguageFiLM volume has {channels} channels '
                              f'({[tuple(p.shape) for p in parts]}); expected {self.channels}')
         pooled = masked_token_mean(lang_tokens.to(parts[0].dtype), lang_mask)  # (B, D)
-        gamma, beta = self.project(pooled).chunk(2, dim=1)                   # (B, C) each
+        gamma, beta = self.project(self.film_input(pooled)).chunk(2, dim=1)  # (B, C) each
         scale, shift = (1.0 + gamma)[:, :, None, None, None], beta[:, :, None, None, None]
         if torch.is_grad_enabled() and (self.project.weight.requires_grad
                                         or any(part.requires_grad for part in parts)):

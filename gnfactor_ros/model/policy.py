@@ -108,7 +108,8 @@ class GNFactorPolicy(nn.Module):
         self.heads = QHeads(config.heads,
                             in_channels=volume_channels + config.perceiver.out_channels,
                             proprio_dim=config.perceiver.proprio_dim)
-        self.language_film = (LanguageFiLM(config.perceiver.lang_dim, self.heads.in_channels)
+        self.language_film = (LanguageFiLM(config.perceiver.lang_dim, self.heads.in_channels,
+                                           whitened=config.heads.film_input == 'whitened')
                               if config.heads.language_film else None)
         self.renderer: NeuralRenderer | None = None
         if config.use_neural_field:
@@ -206,6 +207,21 @@ class GNFactorPolicy(nn.Module):
                              f'{tuple(std.shape)}: expected ({features},) each with std > 0')
         self.feature_mean.copy_(mean)
         self.feature_std.copy_(std)
+
+    @property
+    def needs_instruction_statistics(self) -> bool:
+        """True when the FiLM reads whitened instructions (heads.film_input whitened)."""
+        return self.language_film is not None and self.language_film.whitened
+
+    def set_instruction_statistics(self, lang_tokens: torch.Tensor,
+                                   lang_mask: torch.Tensor | None) -> int:
+        """The distinct training instructions' tokens (I, L, D) and mask (I, L): sets the FiLM's
+        whitening (LanguageFiLM.set_instruction_statistics); returns the directions kept."""
+        if not self.needs_instruction_statistics:
+            raise RuntimeError('set_instruction_statistics needs heads.language_film with '
+                               'heads.film_input whitened')
+        return self.language_film.set_instruction_statistics(
+            masked_token_mean(lang_tokens.float(), lang_mask))
 
     def _feature_targets(self, features: torch.Tensor) -> torch.Tensor:
         """Teacher features (B, R, F) as the field is trained on them (standardized or raw)."""

@@ -66,9 +66,10 @@ def instruction_alternatives(cell: SimCell, task: str, variation: int, seed: int
     never read the instruction. Measured on the shipped pair: on held-out layouts both sent
     every instruction of a layout to the same drawer and the same tap (turn_tap 6 of 12 right,
     exactly chance). Two sources, both with this episode's very first observation: the task's
-    other objects in this scene (another button's or block's colour: Task.
-    other_first_keyframes), and the cell reset with another variation and the same seed where
-    that gives the identical scene (bodies, colours, joints: open_drawer, turn_tap).
+    other objects in this scene (another button's or block's colour, another target of the
+    slide: Task.other_first_keyframes), and the cell reset with another variation and the
+    same seed where that gives the identical scene
+    (bodies, colours, joints: open_drawer, turn_tap).
     The cell is left reset to another variation: reset it before running the episode.
     """
     count = len(task_class(task).variations)

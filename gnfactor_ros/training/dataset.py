@@ -107,6 +107,15 @@ class TrainingDataset(torch.utils.data.Dataset):
                                         torch.from_numpy(np.maximum(std, 1e-3)).float())
         return self._feature_statistics
 
+    def instruction_tokens(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The distinct instructions of the items, sorted: tokens (I, L, D) float32, mask (I, L).
+
+        What the FiLM's whitening is fitted to (GNFactorPolicy.set_instruction_statistics).
+        """
+        texts = sorted({self.cache.entry(i)['instruction'] for i in self.indices})
+        tokens, masks = zip(*(self._lang(text) for text in texts))
+        return torch.stack(tokens), torch.stack(masks)
+
     def keyframe_steps(self) -> list[int]:
         """The demo step (0 = the episode's first keyframe) each item predicts, in item order."""
         return [int(self.cache.entry(i)['step']) for i in self.indices]

@@ -165,6 +165,28 @@ def _collate_fn() -> Callable[[Sequence[dict[str, torch.Tensor]]], dict[str, tor
     return collate
 
 
+def _set_instruction_statistics(policy: GNFactorPolicy, dataset: Any) -> None:
+    """Fit the FiLM's instruction whitening (heads.film_input whitened) to the training set."""
+    if not policy.needs_instruction_statistics:
+        return
+    instruction_tokens = _dataset_attr(dataset, 'instruction_tokens', None)
+    if instruction_tokens is None:
+        logger.warning('heads.film_input whitened: the dataset gives no instructions '
+                       '(TrainingDataset.instruction_tokens); the FiLM reads the pooled '
+                       'instruction only')
+        return
+    tokens, mask = instruction_tokens()                  # (I, L, D), (I, L)
+    if tokens.shape[0] < 2:
+        logger.warning('heads.film_input whitened: the dataset has %d distinct instruction(s), '
+                       'nothing to whiten; the FiLM reads the pooled instruction only',
+                       tokens.shape[0])
+        return
+    kept = policy.set_instruction_statistics(tokens.to(policy.bounds_min.device),
+                                             mask.to(policy.bounds_min.device))
+    logger.info('FiLM instruction whitening: %d distinct instructions, %d directions kept',
+                tokens.shape[0], kept)
+
+
 def _dataset_attr(dataset: Any, name: str, default: Any) -> Any:
     """An attribute of the dataset or of its cache (TrainingDataset wraps a DatasetCache)."""
     for source in (dataset, getattr(dataset, 'cache', None)):
@@ -258,6 +280,7 @@ def train(config: TrainConfig, dataset: Any, *, resume: bool = True,
                            'features (mean 0, std 1)')
         else:
             policy.set_feature_statistics(*(t.to(device) for t in statistics()))
+    _set_instruction_statistics(policy, dataset)
     manifest_hash = str(_dataset_attr(dataset, 'manifest_hash', ''))
     checkpoints = config.out / 'checkpoints'
     last = checkpoints / 'last.pt'

@@ -145,7 +145,8 @@ class Task(ABC):
     def other_first_keyframes(self, model: mujoco.MjModel,
                               data: mujoco.MjData) -> list[tuple[int, ContinuousAction]]:
         """(variation, first keyframe) of the OTHER instructions this very scene can follow:
-        another button's or block's colour present in it (push_button, put_block_in_box).
+        another button's or block's colour present in it (push_button, put_block_in_box),
+        another target of the same layout (slide_block).
         Default none. Used to record instruction-contrastive first steps (sim/demos.py)."""
         del model, data
         return []

@@ -48,7 +48,10 @@ def pick(centre: np.ndarray, yaw: float, size: float, grip_yaw: float,
 
 
 class SlideBlock(Task):
-    """'slide the block to the {colour} target': push it with the closed fingers."""
+    """'slide the block to the {colour} target': push it with the closed fingers.
+
+    Every episode has all four targets, so the colour alone picks the push direction.
+    """
 
     name = 'slide_block'
     template = 'slide the block to the {} target'
@@ -89,6 +92,22 @@ class SlideBlock(Task):
     def success(self, model, data) -> bool:
         centre, _ = block_pose(model, data, 'block')
         return bool(np.linalg.norm(centre[:2] - self._target(model)) <= self.REACHED_M)
+
+    def other_first_keyframes(self, model, data) -> list[tuple[int, ContinuousAction]]:
+        # The four targets sit 90 degrees apart around the block and their order does not
+        # depend on the instruction; the block's yaw (its goal's heading +- 8 degrees) is the
+        # same cube for every target, 90 degrees on. So this scene can follow every colour:
+        # each one's push starts behind the block on the far side from its target.
+        own = self.variation
+        try:
+            out = []
+            for other in range(len(self.variations)):
+                if other != own:
+                    self.variation = other
+                    out.append((other, self.expert(model, data)[0]))
+            return out
+        finally:
+            self.variation = own
 
     def expert(self, model, data) -> list[ContinuousAction]:
         centre, yaw = block_pose(model, data, 'block')
