@@ -71,6 +71,12 @@ heads:
   # 5000 steps, 80 demos/task, 450 episodes, two trainings each: PerAct 26.7% -> 29.1 / 32.7%,
   # GNFactor 24.0% -> 31.3 / 25.8% (bench/learning_film/, models/README.md); the shipped pair.
   language_film: true
+  # whitened: the FiLM also reads the instruction whitened over the training instructions
+  # (statistics in the checkpoint). One task's instructions have mean-token cosines of
+  # 0.93-0.98, so the raw mean barely told 'top' from 'bottom' drawer. With the instruction
+  # alternatives on, 450 episodes: PerAct 27.6% (pooled) -> 42.4%, first keyframes on the
+  # named drawer 8/18 -> 18/18, tap 6/12 -> 12/12 (bench/RESULTS.md); the shipped pair.
+  film_input: whitened
 loss:
   action_weight: 1.0
   # The field's share of the gradient into the volume (train_log.csv field_grad_share): 36%

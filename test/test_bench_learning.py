@@ -173,8 +173,9 @@ def test_bad_settings_are_named(capsys):
     assert 'runs alone' in capsys.readouterr().err
 
 
-def test_both_policies_train_on_the_instruction_alternatives_when_asked(tmp_path):
-    plain = dataset_config(LearningBenchConfig(out=tmp_path))
-    contrastive = dataset_config(LearningBenchConfig(out=tmp_path, instruction_alternatives=True))
+def test_both_policies_train_on_the_instruction_alternatives_unless_told_not_to(tmp_path):
+    # On by default: the shipped models/cpu run (bench/RESULTS.md).
+    contrastive = dataset_config(LearningBenchConfig(out=tmp_path))
+    plain = dataset_config(LearningBenchConfig(out=tmp_path, instruction_alternatives=False))
     assert not plain.instruction_alternatives and contrastive.instruction_alternatives
     assert contrastive.identity() != plain.identity()          # a cache of its own

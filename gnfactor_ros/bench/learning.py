@@ -59,8 +59,8 @@ class LearningBenchConfig:
     variations: str = 'demos'              # 'demos': those the training bags cover; 'all'
     heldout_per_task: int = 1              # held-out demo bags per task (offline metrics)
     # The training set also holds each first frame once per other instruction it can follow
-    # (DatasetConfig.instruction_alternatives; the bags must come from `gnfactor sim record`).
-    instruction_alternatives: bool = False
+    # (DatasetConfig.instruction_alternatives; listed by bags from `gnfactor sim record`).
+    instruction_alternatives: bool = True
     device: str = 'cpu'
     seed: int = 0
     progress: bool = True

@@ -186,7 +186,8 @@ def _batch_one_kernel_rows(config: GNFactorConfig, settings: BenchSettings) -> l
     # A trained volume's spread: (u - max) / T reaches -1000 and below at T = 0.01.
     volume = torch.randn(1, c_v + c_pt, n, n, n, device=device) * 3.0
     target = torch.randint(0, n, (1, 3), device=device)
-    film = LanguageFiLM(config.perceiver.lang_dim, c_v + c_pt).to(device)
+    film = LanguageFiLM(config.perceiver.lang_dim, c_v + c_pt,
+                        whitened=config.heads.film_input == 'whitened').to(device)
     tokens = torch.randn(1, 4, config.perceiver.lang_dim, device=device)
     v, v_pt = volume[:, :c_v].contiguous(), volume[:, c_v:].contiguous()
     with torch.no_grad():

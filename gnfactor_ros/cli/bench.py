@@ -82,9 +82,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                "or 'all' (unseen instructions too)")
     learning.add_argument('--heldout-per-task', type=int, default=defaults.heldout_per_task,
                           help='held-out demo bags per task for the offline metrics')
-    learning.add_argument('--instruction-alternatives', action='store_true',
-                          help='also train each first frame on the other instructions it can '
-                               'follow (bags from gnfactor sim record)')
+    learning.add_argument('--no-instruction-alternatives', action='store_true',
+                          help='train each first frame only on its own instruction, not also '
+                               'on the other instructions its scene can follow (the default '
+                               'where the bags list them: gnfactor sim record)')
     learning.add_argument('--only', nargs='+', choices=POLICIES, default=list(POLICIES),
                           help='run only these policies (one per machine on a shared --out); '
                                'the table comes from the run that finds both done')
@@ -137,7 +138,7 @@ def run_learning(args: argparse.Namespace) -> int:
         seeds=tuple(args.seeds), variants=tuple(args.variants), max_steps=args.max_steps,
         variations=args.variations,
         heldout_per_task=args.heldout_per_task, device=args.device,
-        instruction_alternatives=args.instruction_alternatives,
+        instruction_alternatives=not args.no_instruction_alternatives,
         demos_per_task=args.demos_per_task,
         orbit_demos_per_task=args.orbit_demos_per_task, generalization=tuple(args.generalization),
         generalization_episodes=args.generalization_episodes, curve_every=args.curve_every,

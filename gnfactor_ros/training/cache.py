@@ -69,10 +69,10 @@ class DatasetConfig:
     demo_stride: int = 0
     # Instruction-contrastive first steps (training/extract.py): the first frame once more per
     # other instruction it can follow, with that instruction's first keyframe (bags recorded
-    # by `gnfactor sim record` list them). Off: with the shipped recipe (5000 steps, 80
-    # demos/task, 450 episodes) PerAct fell to 27.6% (35.3% without) and GNFactor stayed at
-    # 28.2%; only GNFactor's drawers learned the instruction (open_drawer 73% vs 39%): the
-    # heads' language input is too weak to separate the contrasted samples (bench/RESULTS.md).
+    # by `gnfactor sim record` list them). With the whitened FiLM (heads.film_input) the
+    # shipped pair trained on them: 450 episodes, PerAct 42.4%, GNFactor 43.6% (35.3 / 28.2%
+    # before; with the pooled FiLM they had not helped: 27.6 / 28.2%, bench/RESULTS.md). Off
+    # here because a real cell's bags list none; `gnfactor bench learning` turns it on.
     instruction_alternatives: bool = False
     teacher_device: str = 'cpu'
 
