@@ -126,8 +126,15 @@ def rig(tmp_path_factory):
 
 def test_a_reachable_keyframe_ends_at_the_target(rig):
     target = np.array([0.4, 0.1, 0.25])
-    step = rig.send(target)
-    status = rig.finished(step)
+    # The module's first motion, right after bring-up: on a loaded machine the stand-in can
+    # miss its 0.25 s joint-state deadline, and the executor then stops, as it must (the
+    # full suite on 2 busy cores: 'no joint state for 0.263 s'). That stop, and only it, is
+    # answered the way an operator would: the same keyframe again, at most twice more.
+    for _ in range(3):
+        step = rig.send(target)
+        status = rig.finished(step)
+        if status.reason != 'joint_states_stale':
+            break
     assert status.state == 'done', status
     assert [s.state for s in rig.statuses(step)] == ['executing', 'done']
     time.sleep(0.05)
