@@ -46,7 +46,9 @@ for layout in [episode_seed(0, e) for e in range(6)]:
         observation.instruction, True, tuple(observation.finger_positions), 0))
     grid = step.voxels.grid.to(policy.device)[None]                       # (1, 10, N, N, N)
     with torch.no_grad():
-        volume = policy.encoder(grid)                                     # (1, C, N, N, N)
+        said = language.encode(observation.instruction)
+        volume = policy.encode(grid, said.tokens.float()[None].to(policy.device),
+                               said.mask.bool()[None].to(policy.device))  # (1, C, N, N, N)
         # Points where the field was supervised: on and just under each cap's top face
         # (a 5 x 5 patch 1.2 cm wide, 0-6 mm deep), weighted by the field's own density.
         xy = np.stack(np.meshgrid(np.linspace(-0.006, 0.006, 5), np.linspace(-0.006, 0.006, 5),

@@ -119,11 +119,14 @@ def forward(policy: GNFactorPolicy, batch: tuple[torch.Tensor, ...], variant: st
     with torch.no_grad():
         if variant == 'bf16 encoder':
             grid, proprio, tokens, mask = batch
+            encoder_in = policy.encoder_input(grid, tokens, mask)          # (1, 10 + K, ...)
             with inference_autocast(policy.device, 'bf16'):
-                volume = policy.encoder(grid).float()                      # (1, C_v, N, N, N)
+                volume = policy.encoder(encoder_in).float()                # (1, C_v, N, N, N)
             v_pt = policy.perceiver(volume, proprio, tokens, mask)         # (1, C_pt, N, N, N)
-            q = policy.heads(torch.cat([volume, v_pt], dim=1), proprio,
-                             target_index=target_index, voxel_mask=policy.keyframe_mask)
+            fused = (torch.cat([volume, v_pt], dim=1) if policy.language_film is None
+                     else policy.language_film((volume, v_pt), tokens, mask))
+            q = policy.heads(fused, proprio, target_index=target_index,
+                             voxel_mask=policy.keyframe_mask)
         else:
             whole = variant == 'bf16 whole network'
             with inference_autocast(policy.device, 'bf16' if whole else 'fp32'):

@@ -177,7 +177,8 @@ def _batch_one_kernel_rows(config: GNFactorConfig, settings: BenchSettings) -> l
     from gnfactor_ros.model.volume_pool import _streamed_readout
     n, device = config.scene.voxel_size, settings.device
     repeats = settings.slow_repeats if config.name == 'paper' else settings.repeats
-    c_in, c0 = config.scene.grid_channels, config.encoder.channels[0]
+    c_in = config.scene.grid_channels + config.encoder.language_query_channels
+    c0 = config.encoder.channels[0]
     fast = OneDnnConv3d(c_in, c0, kernel_size=3, padding=1, bias=False).to(device)
     plain = torch.nn.Conv3d(c_in, c0, kernel_size=3, padding=1, bias=False).to(device)
     plain.load_state_dict(fast.state_dict())

@@ -30,6 +30,9 @@ class EncoderConfig:
     out_channels: int = 128
     leaky_relu_slope: float = 0.02
     out_kernel_size: int = 1         # conv_out: 1 matches the paper's 0.3M; 3 = +55 GFLOP
+    # > 0: that many instruction-chosen filters of the grid join its channels before the UNet
+    # (model/language_query.py); 0 = the paper's language-blind encoder.
+    language_query_channels: int = 0
 
     def __post_init__(self) -> None:
         _require(len(self.channels) == 4 and all(c > 0 for c in self.channels),
@@ -37,6 +40,8 @@ class EncoderConfig:
         _require(self.out_channels > 0, f'encoder.out_channels={self.out_channels}: expected > 0')
         _require(self.out_kernel_size in (1, 3),
                  f'encoder.out_kernel_size={self.out_kernel_size}: expected 1 or 3')
+        _require(self.language_query_channels >= 0,
+                 f'encoder.language_query_channels={self.language_query_channels}: expected >= 0')
 
 
 @dataclass(frozen=True)

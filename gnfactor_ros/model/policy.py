@@ -38,6 +38,7 @@ from gnfactor_ros.model.field import NeuralFeatureField
 from gnfactor_ros.model.heads import (LanguageFiLM, masked_token_mean, QHeads, QOutput,
                                       rotation_candidates, subvoxel_offset, top_voxels,
                                       translation_argmax)
+from gnfactor_ros.model.language_query import LanguageVoxelQuery
 from gnfactor_ros.model.losses import action_accuracy, action_loss, reconstruction_loss
 from gnfactor_ros.model.perceiver import PerceiverIO
 from gnfactor_ros.model.rays import Rays
@@ -101,7 +102,8 @@ class GNFactorPolicy(nn.Module):
         super().__init__()
         self.config = config
         scene = config.scene
-        self.encoder = VoxelEncoder(config.encoder, in_channels=scene.grid_channels)
+        queries = config.encoder.language_query_channels
+        self.encoder = VoxelEncoder(config.encoder, in_channels=scene.grid_channels + queries)
         volume_channels = config.encoder.out_channels
         self.perceiver = PerceiverIO(config.perceiver, volume_channels=volume_channels,
                                      voxel_size=scene.voxel_size)
@@ -111,6 +113,11 @@ class GNFactorPolicy(nn.Module):
         self.language_film = (LanguageFiLM(config.perceiver.lang_dim, self.heads.in_channels,
                                            whitened=config.heads.film_input == 'whitened')
                               if config.heads.language_film else None)
+        # The instruction code both read: the FiLM's input (mean token [+ whitened]).
+        code_dim = config.perceiver.lang_dim * (2 if self.needs_instruction_statistics else 1)
+        self.language_query = (LanguageVoxelQuery(scene.grid_channels, code_dim, queries,
+                                                  config.encoder.leaky_relu_slope)
+                               if queries else None)
         self.renderer: NeuralRenderer | None = None
         if config.use_neural_field:
             field = NeuralFeatureField(config.field, volume_channels=volume_channels)
@@ -179,13 +186,7 @@ class GNFactorPolicy(nn.Module):
         argmax of Q_trans among the voxels a keyframe may be sent to. precision: one of
         PRECISIONS; 'bf16' runs only the encoder's first block in bf16, the outputs are fp32.
         """
-        if precision == 'fp32':
-            volume = self.encoder(grid)                                    # (B, C_v, N, N, N)
-        else:
-            with inference_autocast(grid.device, precision):
-                conv0 = self.encoder.conv0_features(grid)                  # (B, c0, N, N, N)
-            # fp32 from here: more bf16 flips near-ties (module docstring).
-            volume = self.encoder.from_conv0(conv0.float())                # (B, C_v, N, N, N)
+        volume = self.encode(grid, lang_tokens, lang_mask, precision=precision)
         v_pt = self.perceiver(volume, proprio, lang_tokens, lang_mask)     # (B, C_pt, N, N, N)
         # The skip connection: (v, v_PT) side by side, (B, C_v + C_pt, X, Y, Z).
         if self.language_film is not None:
@@ -194,6 +195,37 @@ class GNFactorPolicy(nn.Module):
             fused = torch.cat([volume, v_pt], dim=1)
         q = self.heads(fused, proprio, target_index=target_index, voxel_mask=self.keyframe_mask)
         return PolicyOutput(q=q, volume=volume)
+
+    def instruction_code(self, lang_tokens: torch.Tensor,
+                         lang_mask: torch.Tensor | None) -> torch.Tensor:
+        """lang (B, L, D) -> the FiLM's input: the mean token (B, D), or with its whitened
+        copy (B, 2 D) (heads.film_input whitened)."""
+        pooled = masked_token_mean(lang_tokens.float(), lang_mask)          # (B, D)
+        return pooled if self.language_film is None else self.language_film.film_input(pooled)
+
+    def encoder_input(self, grid: torch.Tensor, lang_tokens: torch.Tensor,
+                      lang_mask: torch.Tensor | None) -> torch.Tensor:
+        """grid (B, 10, N, N, N) -> the UNet's input: the grid, with the instruction's query
+        channels after it when encoder.language_query_channels > 0: (B, 10 + K, N, N, N)."""
+        if self.language_query is None:
+            return grid
+        query = self.language_query(grid, self.instruction_code(lang_tokens, lang_mask))
+        return torch.cat([grid, query.to(grid.dtype)], dim=1)              # (B, 10 + K, ...)
+
+    def encode(self, grid: torch.Tensor, lang_tokens: torch.Tensor,
+               lang_mask: torch.Tensor | None, *, precision: str = 'fp32') -> torch.Tensor:
+        """grid (B, 10, N, N, N), lang (B, L, D) -> the volume v (B, C_v, N, N, N), fp32.
+
+        'bf16' runs only the encoder's first block in bf16 (module docstring)."""
+        if precision not in PRECISIONS:
+            raise ValueError(f'precision={precision!r}: expected one of {PRECISIONS}')
+        encoder_in = self.encoder_input(grid, lang_tokens, lang_mask)
+        if precision == 'fp32':
+            return self.encoder(encoder_in)                                 # (B, C_v, N, N, N)
+        with inference_autocast(grid.device, precision):
+            conv0 = self.encoder.conv0_features(encoder_in)                 # (B, c0, N, N, N)
+        # fp32 from here: more bf16 flips near-ties (module docstring).
+        return self.encoder.from_conv0(conv0.float())                       # (B, C_v, N, N, N)
 
     @torch.no_grad()
     def set_feature_statistics(self, mean: torch.Tensor, std: torch.Tensor) -> None:
