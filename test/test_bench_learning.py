@@ -30,7 +30,8 @@ def bench(tmp_path_factory):
     for name in BAGS:
         shutil.copytree(share_dir('bags') / name, bags / name)
     config = LearningBenchConfig(bags=bags, out=root / 'run', tasks=('push_button',), steps=3,
-                                 episodes=2, seeds=(0,), max_steps=2, progress=False,
+                                 episodes=2, seeds=(0,), max_steps=2, steps_per_expert_keyframe=0,
+                                 progress=False,
                                  generalization=('distractor',), generalization_episodes=1,
                                  curve_every=2, curve_episodes=1)
     partial = run_learning_bench(config, only=('peract',))

@@ -21,7 +21,8 @@ from gnfactor_ros.sim.cell import SimCell
 from gnfactor_ros.training.eval_report import (EpisodeRecord, EvalResults, FORCED_CONTACT_M,
                                                write_report)
 from gnfactor_ros.training.evaluate import (BagExpertPredictor, CheckpointPolicy,
-                                            DoNothingPolicy, episode_seed, evaluate,
+                                            DoNothingPolicy, episode_seed, episode_step_limit,
+                                            evaluate,
                                             first_step_misses, offline_metrics,
                                             ScriptedExpertPolicy)
 
@@ -68,11 +69,38 @@ def test_scripted_expert_scores_its_known_success_rate(expert_results):
 
 
 def test_do_nothing_scores_zero(cell):
+    # Both experts take 4 keyframes, so each episode gets ceil(1.25 x 4) = 5 > max_steps steps.
     results = evaluate(DoNothingPolicy, tasks=['push_button', 'open_drawer'],
                        episodes_per_task=2, seeds=(0,), max_steps=3, progress=False, cell=cell)
     assert [r.success for r in results.records] == [False] * 4
-    assert all(r.steps == 3 and r.refusals == 0 for r in results.records)
+    assert all(r.steps == 5 and r.refusals == 0 for r in results.records)
     assert all(row.mean == 0.0 for row in results.summary())
+
+
+def test_an_episode_gets_the_steps_its_expert_needs(cell):
+    # 'stack 3 red blocks' (variation 6) takes the expert 16 keyframes: a flat 10 made it
+    # impossible; the limit is ceil(1.25 x 16) = 20.
+    assert [episode_step_limit(10, n) for n in (0, 8, 9, 16)] == [10, 10, 12, 20]
+    results = evaluate(ScriptedExpertPolicy, tasks=['stack_blocks'], episodes_per_task=1,
+                       seeds=(0,), max_steps=10, progress=False, cell=cell,
+                       variations={'stack_blocks': [6]})
+    record, = results.records
+    # Success is checked after every step: the stack stands before the last retreat.
+    assert record.variation == 6 and record.success and 10 < record.steps <= 16, record
+    flat = evaluate(ScriptedExpertPolicy, tasks=['stack_blocks'], episodes_per_task=1,
+                    seeds=(0,), max_steps=10, progress=False, cell=cell,
+                    variations={'stack_blocks': [6]}, steps_per_expert_keyframe=0)
+    assert not flat.records[0].success and flat.records[0].steps == 10
+    with pytest.raises(ValueError, match='max_steps=0'):
+        episode_step_limit(0, 4)
+    # The commands' defaults are the library's.
+    from gnfactor_ros.bench.learning import LearningBenchConfig
+    from gnfactor_ros.training.evaluate import STEPS_PER_EXPERT_KEYFRAME
+    assert LearningBenchConfig().steps_per_expert_keyframe == STEPS_PER_EXPERT_KEYFRAME
+    parser = argparse.ArgumentParser()
+    eval_cli.add_arguments(parser)
+    assert parser.parse_args(['--checkpoint', 'x.pt']).steps_per_expert_keyframe == \
+        STEPS_PER_EXPERT_KEYFRAME
 
 
 class _Unreachable:
@@ -88,7 +116,8 @@ class _Unreachable:
 
 def test_refused_plans_are_wasted_steps(cell):
     results = evaluate(lambda _: _Unreachable(), tasks=['push_button'], episodes_per_task=1,
-                       seeds=(0,), max_steps=3, progress=False, cell=cell)
+                       seeds=(0,), max_steps=3, progress=False, cell=cell,
+                       steps_per_expert_keyframe=0)
     record = results.records[0]
     assert (record.success, record.steps, record.refusals) == (False, 3, 3)
     assert all(reason for reason in record.refusal_reasons)
@@ -106,7 +135,8 @@ class _RefusesEveryGrid:
 
 def test_a_refused_grid_is_a_wasted_step_not_a_crash(cell):
     results = evaluate(lambda _: _RefusesEveryGrid(), tasks=['push_button'],
-                       episodes_per_task=1, seeds=(0,), max_steps=2, progress=False, cell=cell)
+                       episodes_per_task=1, seeds=(0,), max_steps=2, progress=False, cell=cell,
+                       steps_per_expert_keyframe=0)
     record = results.records[0]
     assert (record.success, record.steps) == (False, 2)
     assert list(record.refusal_reasons) == ['policy_empty_grid'] * 2
@@ -139,7 +169,8 @@ def test_a_success_through_an_object_is_a_forced_failure(cell):
 
 def test_untrained_checkpoint_policy_runs_episodes_end_to_end(cell, untrained):
     results = evaluate(lambda _: untrained, tasks=['push_button'], episodes_per_task=2,
-                       seeds=(0,), max_steps=2, progress=False, cell=cell)
+                       seeds=(0,), max_steps=2, progress=False, cell=cell,
+                       steps_per_expert_keyframe=0)
     assert len(results.records) == 2
     for record in results.records:
         assert 1 <= record.steps <= 2 and record.refusals <= record.steps

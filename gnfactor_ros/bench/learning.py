@@ -56,6 +56,9 @@ class LearningBenchConfig:
     curve_every: int = 500
     curve_episodes: int = 3
     max_steps: int = 10                    # keyframe steps per episode (demos use 4-8)
+    # ... or this many per keyframe of the episode's expert when more ('stack 3 blocks': 16 ->
+    # 20 steps); training.evaluate.STEPS_PER_EXPERT_KEYFRAME. 0: max_steps for every episode.
+    steps_per_expert_keyframe: float = 1.25
     variations: str = 'demos'              # 'demos': those the training bags cover; 'all'
     heldout_per_task: int = 1              # held-out demo bags per task (offline metrics)
     # The training set also holds each first frame once per other instruction it can follow
@@ -83,6 +86,9 @@ class LearningBenchConfig:
                      'curve_every'):
             if getattr(self, name) < 1:
                 raise ValueError(f'learning bench {name}={getattr(self, name)}: expected >= 1')
+        if self.steps_per_expert_keyframe < 0:
+            raise ValueError('learning bench steps_per_expert_keyframe='
+                             f'{self.steps_per_expert_keyframe}: expected >= 0')
         if self.variations not in ('demos', 'all'):
             raise ValueError(f"learning bench variations={self.variations!r}: expected 'demos' "
                              "(the training bags' variations) or 'all'")
@@ -228,6 +234,7 @@ def evaluate_policy(config: LearningBenchConfig, name: str, checkpoint: Path,
                 'variations': variations, 'tasks': list(config.tasks), 'episodes': config.episodes,
                 'seeds': list(config.seeds), 'variants': list(config.variants),
                 'max_steps': config.max_steps,
+                'steps_per_expert_keyframe': config.steps_per_expert_keyframe,
                 'heldout': [p.name for p in heldout],
                 'generalization': [list(config.generalization), config.generalization_episodes]}
     saved = config.out / name / 'eval' / 'results.json'
@@ -240,12 +247,14 @@ def evaluate_policy(config: LearningBenchConfig, name: str, checkpoint: Path,
     results = evaluate(lambda cell: policy, tasks=list(config.tasks),
                        episodes_per_task=config.episodes, seeds=config.seeds,
                        variants=config.variants, max_steps=config.max_steps,
+                       steps_per_expert_keyframe=config.steps_per_expert_keyframe,
                        progress=config.progress, variations=variations)
     if config.generalization:
         # Seed 0 only: the new layouts are what varies, and they cost as much as the main run.
         general = evaluate(lambda cell: policy, tasks=list(config.tasks),
                            episodes_per_task=config.generalization_episodes, seeds=(0,),
                            variants=config.generalization, max_steps=config.max_steps,
+                           steps_per_expert_keyframe=config.steps_per_expert_keyframe,
                            progress=config.progress, variations=variations)
         results = EvalResults(results.records + general.records, max_steps=config.max_steps)
     offline = offline_metrics(policy, heldout, progress=config.progress) if heldout else None
@@ -270,7 +279,8 @@ def success_curve(config: LearningBenchConfig, name: str) -> list[dict]:
         steps.append(config.steps)
     path = config.out / name / 'curve.json'
     settings = {'episodes': config.curve_episodes, 'tasks': list(config.tasks),
-                'max_steps': config.max_steps, 'variations': config.variations}
+                'max_steps': config.max_steps, 'variations': config.variations,
+                'steps_per_expert_keyframe': config.steps_per_expert_keyframe}
     saved = json.loads(path.read_text()) if path.is_file() else {}
     points = saved.get('points', {}) if saved.get('settings') == settings else {}
     variations = (demo_variations(bag_sequence(config.bags)) if config.variations == 'demos'
@@ -283,6 +293,7 @@ def success_curve(config: LearningBenchConfig, name: str) -> list[dict]:
         results = evaluate(lambda cell: policy, tasks=list(config.tasks),
                            episodes_per_task=config.curve_episodes, seeds=(0,),
                            variants=('train',), max_steps=config.max_steps,
+                           steps_per_expert_keyframe=config.steps_per_expert_keyframe,
                            progress=config.progress, variations=variations)
         points[str(step)] = {'step': step, 'episodes': len(results.records),
                              'success': float(np.mean([r.success for r in results.records]))}
@@ -404,7 +415,8 @@ def comparison_markdown(config: LearningBenchConfig, outcomes: dict[str, PolicyO
              f'Same demos ({config.bags}), same budget: {config.steps} training steps each '
              f'(config `{config.model_config}`, seed {config.seed}); closed loop on the same '
              f'{config.episodes} episodes per task and seed, seeds {list(config.seeds)}, at most '
-             f'{config.max_steps} keyframe steps, '
+             f'{config.max_steps} keyframe steps (or {config.steps_per_expert_keyframe}x the '
+             "episode's expert keyframes when more), "
              + ('the variations the training demos cover' if config.variations == 'demos'
                 else 'every variation of each task')
              + '. Success rate (%), mean ± std over seeds.', '']

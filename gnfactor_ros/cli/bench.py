@@ -77,6 +77,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                           help='scene variants to evaluate')
     learning.add_argument('--max-steps', type=int, default=defaults.max_steps,
                           help='keyframe steps per episode')
+    learning.add_argument('--steps-per-expert-keyframe', type=float,
+                          default=defaults.steps_per_expert_keyframe,
+                          help="... or this many per keyframe of the episode's expert when more "
+                               '(0: --max-steps for every episode)')
     learning.add_argument('--variations', choices=('demos', 'all'), default=defaults.variations,
                           help="closed-loop variations: 'demos' (those the training bags cover) "
                                "or 'all' (unseen instructions too)")
@@ -136,6 +140,7 @@ def run_learning(args: argparse.Namespace) -> int:
         tasks=tuple(args.tasks),
         steps=args.steps, batch_size=args.batch_size, episodes=args.episodes,
         seeds=tuple(args.seeds), variants=tuple(args.variants), max_steps=args.max_steps,
+        steps_per_expert_keyframe=args.steps_per_expert_keyframe,
         variations=args.variations,
         heldout_per_task=args.heldout_per_task, device=args.device,
         instruction_alternatives=not args.no_instruction_alternatives,

@@ -47,6 +47,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              'training bags: instructions the policy was trained on); default: '
                              'every variation of each task')
     parser.add_argument('--max-steps', type=int, default=25, help='keyframe steps per episode')
+    # training.evaluate.STEPS_PER_EXPERT_KEYFRAME (not imported here: the parser stays light).
+    parser.add_argument('--steps-per-expert-keyframe', type=float, default=1.25,
+                        help="... or this many per keyframe of the episode's expert when more "
+                             '(0: --max-steps for every episode)')
     parser.add_argument('--bags', type=Path,
                         help='held-out demo bag or folder of bags for offline keyframe metrics')
     parser.add_argument('--device', default='cuda' if torch.cuda.is_available() else 'cpu')
@@ -116,6 +120,7 @@ def run(args: argparse.Namespace) -> int:
           f'{len(args.seeds)} seeds x variants {args.variants}')
     results = evaluate(factory, tasks=args.tasks, episodes_per_task=args.episodes,
                        seeds=args.seeds, variants=args.variants, max_steps=args.max_steps,
+                       steps_per_expert_keyframe=args.steps_per_expert_keyframe,
                        progress=progress, variations=variations)
     offline = None
     if args.bags is not None:

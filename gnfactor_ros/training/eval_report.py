@@ -33,7 +33,7 @@ class EpisodeRecord:
     seed: int                             # evaluation seed (the mean/std is over these)
     episode_seed: int                     # the cell's layout seed
     success: bool
-    steps: int                            # keyframe steps used (max_steps when it failed)
+    steps: int                            # keyframe steps used (the limit when it failed)
     refusals: int                         # refused plans (wasted steps)
     refusal_reasons: tuple[str, ...] = ()
     penetration_mm: float = 0.0           # deepest arm contact over the episode
@@ -120,7 +120,8 @@ def markdown(results: EvalResults, *, title: str = 'Closed-loop evaluation',
     seeds = sorted({r.seed for r in results.records})
     lines = [f'# {title}', '',
              f'Success rate (%), mean ± std over seeds {seeds}; episodes per task and seed: '
-             f'{_episodes_per_seed(results)}; at most {results.max_steps} keyframe steps.', '',
+             f'{_episodes_per_seed(results)}; at most {results.max_steps} keyframe steps '
+             "(more where the episode's expert needs more: evaluate.episode_step_limit).", '',
              '| task | ' + ' | '.join(variants) + ' |',
              '|---|' + '---:|' * len(variants)]
     for task in [*results.tasks(), ALL]:

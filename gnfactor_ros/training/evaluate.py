@@ -3,8 +3,9 @@
 A policy under evaluation implements EvalPolicy: reset(instruction) once per episode, then
 act(observation, step) once per keyframe step (None = do nothing this step). The loop resets the
 cell and runs the episode with the executor's own EpisodeRunner (suite/episodes.py, the runner
-of the sim and real profiles): up to max_steps keyframes, each executed (a refused plan is a
-wasted step), the task's success check as the judge after every step.
+of the sim and real profiles): up to episode_step_limit keyframes (max_steps, or 1.25x the
+expert's keyframes for that episode when more), each executed (a refused plan is a wasted step),
+the task's success check as the judge after every step.
 
 Episode seeds: 100_000 + 1_000 * seed + episode. The shipped demo bags use layout seeds 0..2
 and `gnfactor sim record` counts up from --first-seed (0), so evaluation layouts never repeat a
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import collections
 import logging
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable, Mapping, Protocol, Sequence
@@ -39,6 +41,10 @@ from gnfactor_ros.training.eval_report import EpisodeRecord, EvalResults, FORCED
 
 LOG = logging.getLogger(__name__)
 EVAL_SEED_BASE = 100_000
+# An episode may take this many steps per keyframe of its own expert when that is more than
+# max_steps. Why: 'stack 3 blocks' takes the expert 16 keyframes, so the learning bench's flat
+# 10 made half of the stack_blocks episodes impossible for any policy.
+STEPS_PER_EXPERT_KEYFRAME = 1.25
 IDLE_STEP_S = 1.0                     # what a do-nothing step lets pass (about one keyframe move)
 
 
@@ -158,15 +164,27 @@ class EpisodeOutcome:
     """One closed-loop episode as the loop saw it."""
 
     success: bool                         # the task check held and the arm never went through
-    steps: int                            # keyframe steps used (max_steps when it failed)
+    steps: int                            # keyframe steps used (the limit when it failed)
     refusals: tuple[str, ...]             # the planner's reasons, one per wasted step
     penetration_m: float                  # deepest arm contact over the episode
     forced: bool                          # ended by a contact deeper than FORCED_CONTACT_M
 
 
+def episode_step_limit(max_steps: int, expert_keyframes: int,
+                       per_expert_keyframe: float = STEPS_PER_EXPERT_KEYFRAME) -> int:
+    """The keyframe steps an episode gets: max_steps, or per_expert_keyframe x its expert's
+    keyframe count (rounded up) when that is more; per_expert_keyframe 0: max_steps flat."""
+    if max_steps < 1 or expert_keyframes < 0 or per_expert_keyframe < 0:
+        raise ValueError(f'max_steps={max_steps}, expert_keyframes={expert_keyframes}, '
+                         f'per_expert_keyframe={per_expert_keyframe}: expected >= 1, >= 0, >= 0')
+    return max(max_steps, math.ceil(per_expert_keyframe * expert_keyframes))
+
+
 def run_episode(cell: SimCell, policy: EvalPolicy, task: str, variation: int, seed: int,
-                variant: str, max_steps: int) -> EpisodeOutcome:
-    """Reset, then the real cell's episode runner in process, until success or max_steps.
+                variant: str, max_steps: int,
+                steps_per_expert_keyframe: float = STEPS_PER_EXPERT_KEYFRAME) -> EpisodeOutcome:
+    """Reset, then the real cell's episode runner in process, until success or the episode's
+    step limit (episode_step_limit: max_steps, more for an episode whose expert needs more).
 
     suite.episodes.EpisodeRunner, as the executor runs it on a real cell and in the sim profile,
     asks for each step; the policy answers, the cell executes the keyframe (a refused plan is a
@@ -179,8 +197,10 @@ def run_episode(cell: SimCell, policy: EvalPolicy, task: str, variation: int, se
     by the step timeout, an executed step by 1 ns.
     """
     observation = cell.reset(task, variation, seed, variant)
+    limit = episode_step_limit(max_steps, len(cell.expert_keyframes()),
+                               steps_per_expert_keyframe)
     policy.reset(observation.instruction)
-    runner = EpisodeRunner(max_steps=max_steps, step_timeout_s=IDLE_STEP_S,
+    runner = EpisodeRunner(max_steps=limit, step_timeout_s=IDLE_STEP_S,
                            judge_timeout_s=IDLE_STEP_S)
     now = 0
     pending = collections.deque(runner.on_joint_states(now) + runner.on_policy_listening(now)
@@ -226,8 +246,12 @@ def evaluate(policy_factory: Callable[[SimCell], EvalPolicy], *, tasks: Sequence
              episodes_per_task: int = 25, seeds: Sequence[int] = (0, 1, 2),
              variants: Sequence[str] = ('train',), max_steps: int = 25, progress: bool = True,
              cell: SimCell | None = None,
-             variations: Mapping[str, Sequence[int]] | None = None) -> EvalResults:
+             variations: Mapping[str, Sequence[int]] | None = None,
+             steps_per_expert_keyframe: float = STEPS_PER_EXPERT_KEYFRAME) -> EvalResults:
     """Every (seed, variant, task, episode) closed loop; the factory gets the cell once.
+
+    Each episode gets episode_step_limit(max_steps, its expert's keyframes,
+    steps_per_expert_keyframe) steps; steps_per_expert_keyframe 0 gives every one max_steps.
 
     variations: per task, the variations its episodes cycle through (default: all of them);
     e.g. only those the training demos cover (demo_variations).
@@ -262,7 +286,7 @@ def evaluate(policy_factory: Callable[[SimCell], EvalPolicy], *, tasks: Sequence
                         variation = cycles[task][episode % len(cycles[task])]
                         layout = episode_seed(seed, episode)
                         outcome = run_episode(cell, policy, task, variation, layout, variant,
-                                              max_steps)
+                                              max_steps, steps_per_expert_keyframe)
                         records.append(EpisodeRecord(
                             task, variation, variant, seed, layout, outcome.success,
                             outcome.steps, len(outcome.refusals), outcome.refusals,
