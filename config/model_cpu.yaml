@@ -1,8 +1,10 @@
 # The paper's architecture scaled to train on a 2-core CPU (tests, CI, the shipped checkpoint).
-# Same modules and wiring as model_paper.yaml; only widths, counts and resolutions shrink:
+# The modules of model_paper.yaml, with smaller widths, counts and resolutions:
 #   40^3 voxels (1.5-1.6 cm over the simulated cell's task region), patch 5 -> 8^3 = 512 voxel
 #   tokens + 77 language, 128 x 128 latents, 2 self-attention blocks, field 128 wide with 2
-#   blocks, 64 rays of 32+16+16 inside the scene box.
+#   blocks, 64 rays of 32+16+16 inside the scene box. Additions the paper does not have, each
+#   explained where it is set: the instruction's voxel filters before the UNet, the 'local'
+#   action heads and the FiLM on them.
 # The feature width matches the offline MiniLM teacher/language encoder (384).
 name: cpu
 use_neural_field: true
@@ -25,6 +27,12 @@ encoder:
   out_channels: 32
   leaky_relu_slope: 0.02
   out_kernel_size: 1            # 1x1 conv_out: 0.294M parameters, the paper's 0.3M
+  # 6 instruction-chosen filters of the grid join its 10 channels before the UNet
+  # (model/language_query.py): "red" picks the red voxels, so the language-blind UNet only has
+  # to carry "the named thing is here" up to the keyframe above it. Same recipe, same 450
+  # episodes: PerAct 42.4 -> 51.6%, GNFactor 43.6 -> 58.2%; the named button's first
+  # keyframe 24 -> 70 of 72 (PerAct), the named block 20 -> 41 of 48 (bench/RESULTS.md).
+  language_query_channels: 6
 field:
   pe_frequencies: 6
   pe_freq_factor: 1.0

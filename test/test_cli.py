@@ -20,11 +20,17 @@ def test_info_prints_every_module_with_its_parameter_count(capsys):
     out = capsys.readouterr().out
     policy = GNFactorPolicy(load_config('cpu'))
     expected = {'encoder': policy.encoder, 'perceiver': policy.perceiver, 'heads': policy.heads,
-                'neural feature field': policy.renderer}
+                'language voxel query': policy.language_query,
+                'language FiLM': policy.language_film, 'neural feature field': policy.renderer}
     for name, module in expected.items():
         count = sum(p.numel() for p in module.parameters())
         assert re.search(rf'^{name}.*\s{count:,}\s', out, re.MULTILINE), (name, count, out)
-    assert '1x10x40x40x40 -> 1x32x40x40x40' in out
+    # The grid's 10 channels and the instruction's 6 filters of it (encoder.language_query).
+    assert '1x16x40x40x40 -> 1x32x40x40x40' in out
+    assert re.search(r'^language voxel query .* 1x10x40x40x40, 1x768 -> 1x6x40x40x40', out,
+                     re.MULTILINE), out
+    total = sum(p.numel() for p in policy.parameters())
+    assert re.search(rf'^total\s+{total:,}', out, re.MULTILINE), out
     assert '589 Perceiver tokens' in out
 
 

@@ -54,6 +54,10 @@ def module_table(config: GNFactorConfig, *, forward: bool,
     policy = GNFactorPolicy(config).to(device).eval()
     modules = {'encoder (3D UNet)': policy.encoder, 'perceiver (Perceiver IO)': policy.perceiver,
                'heads (Q trans/rot/open/collide)': policy.heads}
+    if policy.language_query is not None:
+        modules['language voxel query'] = policy.language_query
+    if policy.language_film is not None:
+        modules['language FiLM (heads)'] = policy.language_film
     if policy.renderer is not None:
         modules['neural feature field'] = policy.renderer
     shapes: dict[str, tuple[str, str]] = {}
