@@ -87,8 +87,8 @@ heads:
   film_input: whitened
 loss:
   action_weight: 1.0
-  # The field's share of the gradient into the volume (train_log.csv field_grad_share): 36%
-  # median over the shipped 5000-step run, 13-63% (10th-90th percentile); 0.7% at 0.1.
+  # The field's share of the gradient into the volume (train_log.csv field_grad_share): 49%
+  # median over the shipped 5000-step run, 23-73% (10th-90th percentile); 0.7% at 0.1.
   lambda_recon: 3.0
   lambda_feat: 1.0
   standardize_features: true    # teacher features standardized per channel (checkpoint stats)

@@ -240,8 +240,11 @@ def test_the_policy_with_language_film_reads_the_instruction_in_the_heads():
     from gnfactor_ros.model.policy import GNFactorPolicy
     cpu = load_config('cpu')
     assert load_config('paper').heads.language_film is False           # the paper's heads
-    config = dataclasses.replace(cpu, use_neural_field=False, heads=dataclasses.replace(
-        cpu.heads, language_film=True))
+    # Without the encoder's language filters (which read the FiLM's code): the heads alone.
+    config = dataclasses.replace(
+        cpu, use_neural_field=False,
+        heads=dataclasses.replace(cpu.heads, language_film=True),
+        encoder=dataclasses.replace(cpu.encoder, language_query_channels=0))
     torch.manual_seed(0)
     policy = GNFactorPolicy(config).eval()
     assert policy.language_film is not None

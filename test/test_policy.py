@@ -224,13 +224,15 @@ def test_bf16_path_equals_its_reference_composition_and_stays_close_to_fp32(cpu_
     with torch.no_grad():
         fast = policy.encode_and_act(*inputs, precision='bf16')
         fp32 = policy.encode_and_act(*inputs)
+        # The grid and the instruction's filters of it (fp32), then conv0 under autocast.
+        encoder_in = policy.encoder_input(inputs[0], inputs[2], inputs[3])  # (1, 10 + K, ...)
         with inference_autocast(CPU, 'bf16'):
-            conv0 = policy.encoder.conv0(inputs[0])                        # (1, c0, N, N, N)
+            conv0 = policy.encoder.conv0(encoder_in)                       # (1, c0, N, N, N)
         volume = policy.encoder.from_conv0(conv0.float())                  # (1, C_v, N, N, N)
         v_pt = policy.perceiver(volume, *inputs[1:])
         reference = policy.heads(torch.cat([volume, v_pt], dim=1), inputs[1],
                                  voxel_mask=policy.keyframe_mask)
-        assert torch.equal(fp32.volume, policy.encoder(inputs[0]))         # fp32 untouched
+        assert torch.equal(fp32.volume, policy.encoder(encoder_in))        # fp32 untouched
     assert fast.volume.dtype == torch.float32 and torch.equal(fast.volume, volume)
     for name in ('translation', 'rotation', 'gripper', 'collision'):
         ours, ref, exact = (getattr(q, name) for q in (fast.q, reference, fp32.q))
