@@ -112,6 +112,8 @@ optim:
   bias_correction: true         # LAMB only
   max_weight_norm: null         # LAMB only
   batch_size: 2
+  # models/cpu: these 5000 steps, then resumed to 8000 on the 8000-step cosine (a warm
+  # restart; models/README.md): 450 episodes PerAct 51.6 -> 58.7%, GNFactor 58.2 -> 71.3%.
   iterations: 5000
 augment:
   # Off: the cell's demos already cover its layouts (a few cm, about +-15 deg), and on a CPU

@@ -43,7 +43,7 @@ class LearningBenchConfig:
     out: Path = Path('out/bench_learning')
     model_config: str = 'cpu'
     tasks: tuple[str, ...] = ()            # () = every task of the simulated cell
-    steps: int = 5000                      # the shipped models/cpu budget
+    steps: int = 5000                      # models/cpu: these, then resumed to 8000
     batch_size: int | None = None          # None: the model config's optim.batch_size
     episodes: int = 25                     # closed-loop episodes per task and seed (train)
     seeds: tuple[int, ...] = (0, 1, 2)
