@@ -416,8 +416,12 @@ def test_a_scene_episode_is_run_and_scored(tmp_path, dds_domain):
     sim = start_node('xarm7_sim', domain, tmp_path, scene='cell', tasks=[task],
                      variations=[variation], seed=seed, results_path=str(results),
                      wait_for_subscribers=[topics.JOINT_STATES])
+    # arrival_timeout_s: the cell's arm follows its physics clock, which a CPU-starved 2-core
+    # machine keeps behind the wall clock for seconds (CI once saw a step stopped as
+    # goal_timeout at the real arm's 2 s); this test scores the episode, not the arm's timing.
     executor = start_node('linear_motion_executor', domain, tmp_path, request_steps=True,
-                          max_steps=len(expert), step_timeout_s=20.0, judge_timeout_s=20.0)
+                          max_steps=len(expert), step_timeout_s=20.0, judge_timeout_s=20.0,
+                          arrival_timeout_s=10.0)
     probe = Probe('policy_probe')
     nodes = (sim, executor)
     try:
@@ -448,7 +452,8 @@ def test_a_scene_episode_is_run_and_scored(tmp_path, dds_domain):
         # machine starves the simulator for more than 0.25 s (seen once in CI); the gripper
         # and arm still reach the press, so the episode succeeds either way.
         assert len(summary['outcomes']) == summary['steps'] and 'done' in summary['outcomes']
-        assert set(summary['outcomes']) <= {'done', 'stopped:joint_states_stale'}, summary
+        assert set(summary['outcomes']) <= {'done', 'stopped:joint_states_stale'}, \
+            (summary, executor.output()[-3000:])
         # The runner's events and the cell's verdicts: one verdict per ended step, the last
         # one the success that ended the episode.
         events = [EpisodeEvent.from_msg(m) for m in probe.messages(protocol.EPISODE)]
