@@ -124,3 +124,7 @@ augment:
   translation_m: 0.0
   yaw_deg: 0.0
   max_tries: 10
+  # The whole world scaled about the table plane (objects of other sizes, AugmentConfig.scale):
+  # 1.0 = off, as models/cpu was trained.
+  scale: 1.0
+  scale_pivot_z: 0.0            # the table top (the arm's base stands on it)

@@ -247,3 +247,86 @@ def test_zero_ranges_train_on_the_exact_samples(sample, tmp_path):
                                            augment=False)) is None
     still = dataclasses.replace(paper, augment=AugmentConfig(translation_m=0.0, yaw_deg=0.0))
     assert sample_augmentation(TrainConfig(model_config=still, out=tmp_path)) is None
+
+
+SCALED = AugmentConfig(translation_m=0.0, yaw_deg=0.0, scale=1.25, scale_pivot_z=0.75)
+
+
+def test_a_scaled_world_looks_the_same_from_its_scaled_cameras(sample):
+    # A pinhole camera scaled with its scene sees the same picture with every depth scaled:
+    # the splat's pixel kernel is scale-free, and its front weighting is kept so by scaling tau.
+    moved = _augment(sample, 3, dataclasses.replace(SCALED, yaw_deg=20.0, translation_m=0.05))
+    scale = float(np.linalg.norm(moved.points[0] - moved.points[-1]) / np.linalg.norm(
+        sample.points[0] - sample.points[-1]))                # distances scale, nothing else
+    assert abs(scale - 1.0) > 0.02
+    for view in range(2):
+        K = sample.views.intrinsics[view]
+        np.testing.assert_allclose(validate_rigid_transform(moved.views.camera_to_base[view]),
+                                   moved.views.camera_to_base[view])
+        rgb, depth, cover = splat(sample.points, sample.colors, K,
+                                  sample.views.camera_to_base[view])
+        rgb_m, depth_m, cover_m = splat(moved.points, moved.colors, K,
+                                        moved.views.camera_to_base[view], tau=0.01 * scale)
+        seen = cover > 0.05
+        np.testing.assert_allclose(cover_m, cover, atol=1e-4)
+        np.testing.assert_allclose(rgb_m[seen], rgb[seen], atol=0.01)
+        np.testing.assert_allclose(depth_m[seen], scale * depth[seen], rtol=1e-5)
+
+
+def test_the_scale_keeps_the_table_and_the_keyframe_in_place_relative_to_the_cloud(sample):
+    pivot = scene_centre(SCENE)
+    scales = []
+    for seed in range(100):
+        T = random_transform(np.random.default_rng(seed), SCALED, pivot)
+        s = float(np.cbrt(np.linalg.det(T[:3, :3])))
+        scales.append(s)
+        np.testing.assert_allclose(T[:3, :3], s * np.eye(3), atol=1e-12)   # no yaw drawn
+        table = np.array([pivot[0], pivot[1], 0.75])
+        np.testing.assert_allclose(T[:3, :3] @ table + T[:3, 3], table, atol=1e-12)
+    scales = np.array(scales)
+    assert scales.min() >= 1 / 1.25 - 1e-12 and scales.max() <= 1.25 + 1e-12
+    assert scales.min() < 0.83 and scales.max() > 1.2 and (scales < 1).sum() > 30
+    # The keyframe seen from the cloud: every offset scaled by s, the rotation untouched;
+    # the arm does not scale, so neither do proprioception and the gripper labels.
+    moved = _augment(sample, 11, dataclasses.replace(SCALED, yaw_deg=30.0))
+    before = _pose(sample.keyframe_position, sample.keyframe_quaternion)
+    after = _pose(moved.keyframe_position, moved.keyframe_quaternion)
+    s = np.linalg.norm(moved.points[0] - moved.points[-1]) / np.linalg.norm(
+        sample.points[0] - sample.points[-1])
+    assert abs(s - 1) > 0.01
+    local = (sample.points - before[:3, 3]) @ before[:3, :3]
+    local_m = (moved.points - after[:3, 3]) @ after[:3, :3]
+    np.testing.assert_allclose(local_m, s * local, atol=2e-5)
+    for view in range(2):
+        seen = np.linalg.inv(sample.views.camera_to_base[view]) @ before
+        seen_m = np.linalg.inv(moved.views.camera_to_base[view]) @ after
+        np.testing.assert_allclose(seen_m[:3, :3], seen[:3, :3], atol=1e-9)
+        np.testing.assert_allclose(seen_m[:3, 3], s * seen[:3, 3], atol=1e-9)
+    for name in ('gripper_open', 'finger_positions', 'keyframe_gripper_open'):
+        assert getattr(moved, name) == getattr(sample, name)
+
+
+def test_scale_one_draws_the_rigid_recipe_and_a_scale_alone_augments(sample, tmp_path):
+    from gnfactor_ros.model.config import load_config
+    from gnfactor_ros.training.pipeline import sample_augmentation
+    from gnfactor_ros.training.trainer import TrainConfig
+    rigid = random_transform(np.random.default_rng(4), CONFIG, scene_centre(SCENE))
+    also = random_transform(np.random.default_rng(4), dataclasses.replace(CONFIG, scale=1.0),
+                            scene_centre(SCENE))
+    assert np.array_equal(rigid, also)
+    cpu = load_config('cpu')
+    only_scale = dataclasses.replace(cpu, augment=dataclasses.replace(cpu.augment, scale=1.2))
+    augment = sample_augmentation(TrainConfig(model_config=only_scale, out=tmp_path))
+    assert augment is not None and sample_augmentation(
+        TrainConfig(model_config=cpu, out=tmp_path)) is None
+    with pytest.raises(ValueError, match='rotation times a positive uniform scale'):
+        transform_pose(np.diag([1.0, 2.0, 1.0, 1.0]), np.zeros(3), np.array([0, 0, 0, 1.0]))
+
+
+@pytest.mark.parametrize('kwargs, match', [
+    ({'scale': 0.9}, r'augment.scale=0.9: expected a number in \[1, 2\]'),
+    ({'scale': float('inf')}, 'augment.scale'),
+    ({'scale_pivot_z': float('nan')}, 'augment.scale_pivot_z')])
+def test_scale_config_is_validated(kwargs, match):
+    with pytest.raises(ConfigError, match=match):
+        AugmentConfig(**kwargs)

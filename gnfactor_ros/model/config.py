@@ -255,7 +255,7 @@ class OptimConfig:
 
 @dataclass(frozen=True)
 class AugmentConfig:
-    """Ranges of the training SE(3) augmentation (training/augment.py), per cell.
+    """Ranges of the training augmentation (training/augment.py), per cell.
 
     Default: PerAct's / the official code's (REFERENCE 4), for a 1 m RLBench box. A cell whose
     layouts vary by a few cm and degrees wants ranges of that size: +-12.5 cm and +-45 deg on a
@@ -265,6 +265,11 @@ class AugmentConfig:
     translation_m: float = 0.125    # shift drawn from U(-t, t) on each of x, y, z
     yaw_deg: float = 45.0           # rotation about base +z drawn from U(-yaw, yaw)
     max_tries: int = 10             # draws until the keyframe stays in bounds (official: 10)
+    # A uniform scale of the whole world drawn log-uniformly from [1/scale, scale] (1 = none,
+    # the official recipe): objects of other sizes, at the heights such objects have. It keeps
+    # the table plane z = scale_pivot_z fixed, so the table stays where it is.
+    scale: float = 1.0
+    scale_pivot_z: float = 0.0      # base frame height of the table top
 
     def __post_init__(self) -> None:
         _require(isinstance(self.translation_m, (int, float)) and math.isfinite(self.translation_m)
@@ -276,6 +281,12 @@ class AugmentConfig:
         _require(isinstance(self.max_tries, int) and not isinstance(self.max_tries, bool)
                  and self.max_tries >= 1,
                  f'augment.max_tries={self.max_tries!r}: expected an integer >= 1')
+        _require(isinstance(self.scale, (int, float)) and math.isfinite(self.scale)
+                 and 1.0 <= self.scale <= 2.0,
+                 f'augment.scale={self.scale!r}: expected a number in [1, 2] (1 = no scale)')
+        _require(isinstance(self.scale_pivot_z, (int, float))
+                 and math.isfinite(self.scale_pivot_z),
+                 f'augment.scale_pivot_z={self.scale_pivot_z!r}: expected a finite number')
 
 
 @dataclass(frozen=True)

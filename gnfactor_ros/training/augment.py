@@ -1,5 +1,6 @@
-"""SE(3) augmentation of a training sample: the cloud, the target cameras and the keyframe move
-together, as one rigid motion of the whole world relative to the robot base.
+"""Augmentation of a training sample: the cloud, the target cameras and the keyframe move
+together, as one motion of the whole world relative to the robot base (rigid, or rigid after a
+uniform scale).
 
 The official GNFactor/PerAct recipe (REFERENCE 4): a yaw about the base +z axis in [-45, 45] deg,
 then a shift of up to +-0.125 m on EVERY axis, z included (aug_xyz = [0.125, 0.125, 0.125], as a
@@ -15,6 +16,14 @@ Two deliberate differences from the official code, same ranges: the rotation piv
 scene box's centre (the official code pivots about the keyframe position, so there the keyframe
 only ever shifts; here it also turns about the centre, and the in-bounds redraw covers that), and
 the yaw is continuous instead of 5 deg steps.
+
+The optional scale (AugmentConfig.scale, not in the official recipe) grows or shrinks the world
+about a point on the table plane: the cloud, the keyframe position and each target camera's
+position scale together, while orientations stay. A pinhole camera scaled with its scene sees the
+same picture (every ray keeps its direction and only its depth scales), so images, teacher
+features and intrinsics stay valid, as under the rigid motion; the arm does not scale, so the
+keyframe's rotation and gripper stay too. What it teaches: the same task on larger or smaller
+objects, whose grasp and place heights scale with them.
 """
 
 from __future__ import annotations
@@ -41,22 +50,38 @@ def scene_centre(scene: SceneConfig) -> np.ndarray:
 
 def random_transform(rng: np.random.Generator, config: AugmentConfig,
                      pivot: np.ndarray) -> np.ndarray:
-    """(4, 4) float64 rigid motion: yaw about the +z axis through pivot, then a shift.
+    """(4, 4) float64 motion: a scale about the table point under pivot (when config.scale >
+    1), then a yaw about the +z axis through pivot, then a shift. Rigid without the scale.
 
-    Draw order (fixed, so a seed reproduces the motion): yaw, then the (x, y, z) shift.
+    Draw order (fixed, so a seed reproduces the motion): yaw, the (x, y, z) shift, then the
+    scale, drawn only when there is one (so scale 1 draws exactly the rigid recipe's numbers).
     """
     centre = np.asarray(pivot, dtype=np.float64)
     if centre.shape != (3,) or not np.isfinite(centre).all():
         raise ValueError(f'pivot {np.asarray(pivot).tolist()}: expected 3 finite numbers')
     yaw = math.radians(rng.uniform(-config.yaw_deg, config.yaw_deg))
     shift = rng.uniform(-config.translation_m, config.translation_m, size=3)  # (3,)
+    scale = math.exp(rng.uniform(-math.log(config.scale), math.log(config.scale))) \
+        if config.scale > 1 else 1.0
     cos, sin = math.cos(yaw), math.sin(yaw)
     rot = np.array([[cos, -sin, 0.0], [sin, cos, 0.0], [0.0, 0.0, 1.0]])
+    # q = s (p - t) + t about the table point t below the pivot, then p' = R (q - c) + c +
+    # shift: the pivot moves only by the shift (and the scale's lift of it off the table).
+    table = np.array([centre[0], centre[1], config.scale_pivot_z])
     transform = np.eye(4)
-    transform[:3, :3] = rot
-    # p' = R (p - c) + c + shift: the pivot moves only by the shift.
-    transform[:3, 3] = centre - rot @ centre + shift
+    transform[:3, :3] = scale * rot
+    transform[:3, 3] = rot @ ((1 - scale) * table - centre) + centre + shift
     return transform
+
+
+def transform_scale(transform: np.ndarray) -> float:
+    """The uniform scale of a similarity transform (1 for a rigid one): det(linear part)^(1/3)."""
+    linear = np.asarray(transform, dtype=np.float64)[:3, :3]
+    scale = float(np.cbrt(np.linalg.det(linear)))
+    if not scale > 0 or not np.allclose(linear @ linear.T, scale ** 2 * np.eye(3), atol=1e-9):
+        raise ValueError(f'transform linear part {linear.round(6).tolist()}: expected a '
+                         'rotation times a positive uniform scale')
+    return scale
 
 
 def transform_points(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -69,22 +94,36 @@ def transform_points(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
     return moved.astype(pts.dtype if np.issubdtype(pts.dtype, np.floating) else np.float64)
 
 
+def _rigid_part(transform: np.ndarray) -> np.ndarray:
+    """(4, 4) the motion of a frame: the transform's rotation, with the transform's action on
+    the frame's origin (a scaled world moves a camera's position, never turns or scales it)."""
+    t = np.asarray(transform, dtype=np.float64)
+    rigid = t.copy()
+    rigid[:3, :3] = t[:3, :3] / transform_scale(t)
+    return rigid
+
+
 def transform_cameras(transform: np.ndarray, camera_to_base: np.ndarray) -> np.ndarray:
-    """(V, 4, 4) camera poses moved with the world: T @ camera_to_base."""
+    """(V, 4, 4) camera poses moved with the world, still rigid: the position by T, the
+    orientation by T's rotation (T @ camera_to_base when T is rigid)."""
     poses = np.asarray(camera_to_base, dtype=np.float64)
     if poses.ndim != 3 or poses.shape[1:] != (4, 4):
         raise ValueError(f'camera_to_base shape {poses.shape}: expected (V, 4, 4)')
-    return np.asarray(transform, dtype=np.float64)[None] @ poses  # (V, 4, 4)
+    t = np.asarray(transform, dtype=np.float64)
+    moved = _rigid_part(t)[None] @ poses                                 # (V, 4, 4)
+    moved[:, :3, 3] = poses[:, :3, 3] @ t[:3, :3].T + t[:3, 3]
+    return moved
 
 
 def transform_pose(transform: np.ndarray, position: np.ndarray,
                    quaternion_xyzw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A pose moved by transform: position (3,) and quaternion (4,) x, y, z, w with w >= 0."""
+    """A pose moved by transform (its position by T, its orientation by T's rotation):
+    position (3,) and quaternion (4,) x, y, z, w with w >= 0."""
     pos = np.asarray(position, dtype=np.float64)
     if pos.shape != (3,):
         raise ValueError(f'position shape {pos.shape}: expected (3,)')
     t = np.asarray(transform, dtype=np.float64)
-    rot = t[:3, :3] @ rotation.quaternion_to_matrix(quaternion_xyzw)  # (3, 3)
+    rot = _rigid_part(t)[:3, :3] @ rotation.quaternion_to_matrix(quaternion_xyzw)  # (3, 3)
     return t[:3, :3] @ pos + t[:3, 3], rotation.matrix_to_quaternion(rot)
 
 

@@ -25,7 +25,8 @@ def sample_augmentation(config: TrainConfig) -> Callable | None:
     samples stay bit-exact instead of passing through an identity transform.
     """
     scene, ranges = config.model_config.scene, config.model_config.augment
-    if not config.augment or (ranges.translation_m <= 0 and ranges.yaw_deg <= 0):
+    if not config.augment or (ranges.translation_m <= 0 and ranges.yaw_deg <= 0
+                              and ranges.scale <= 1):
         return None
 
     def shift(sample, rng):  # noqa: ANN001, ANN202 - the dataset's Augment callable

@@ -51,7 +51,7 @@ class TrainConfig:
     device: str = 'cpu'
     baseline: str = ''                    # 'peract': the same training without the field
     num_rays: int | None = None           # rays per sample; None: model_config.render
-    augment: bool = True                  # SE(3) augmentation (the dataset applies it)
+    augment: bool = True                  # the config.augment ranges (the dataset applies them)
     render_max_side: int = 64             # rendered views: pixels along the longer side
     # How much more often an episode's first keyframe is drawn than the others (1 = uniform).
     # Why: the first keyframe is where the instruction alone decides (which drawer, which
