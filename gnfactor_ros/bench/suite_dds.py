@@ -20,6 +20,7 @@ import os
 import tempfile
 import time
 from dataclasses import dataclass
+from typing import Callable
 from pathlib import Path
 
 import numpy as np
@@ -236,8 +237,16 @@ def executor_in_process(moves: int) -> list[float]:
     return times
 
 
-def executor_through_dds(moves: int, *, domain_id: int, log_dir: Path) -> list[float]:
-    """Seconds from a keyframe's publication to the executor's 'executing' status."""
+def executor_through_dds(moves: int, *, domain_id: int, log_dir: Path,
+                         while_executing: Callable[[int, dict[str, NodeProcess]], None]
+                         | None = None) -> tuple[list[float], list[str]]:
+    """Seconds from a keyframe's publication to the executor's 'executing' status, and how
+    each move ended ('done', or 'stopped:<reason>' when a loaded machine starved the arm: the
+    next move then plans from where it halted, so the timing stays what it measures).
+
+    A benchmark move that is refused or rejected is an error (both poses are reachable).
+    while_executing(move, nodes by label), when given, runs once each move is executing (a test
+    stalls the arm there)."""
     env = ros_environment(domain_id, log_dir)
     nodes = [NodeProcess('xarm7_sim', node_command('xarm7_sim'), env),
              NodeProcess('linear_motion_executor', node_command('linear_motion_executor'),
@@ -251,23 +260,30 @@ def executor_through_dds(moves: int, *, domain_id: int, log_dir: Path) -> list[f
         _wait(lambda: {s.name for _, m in list(diagnostics) for s in m.status} >=
               {f'gnfactor_ros: {n.label}' for n in nodes}, 60.0, 'the arm and executor', nodes)
         time.sleep(1.0)
-        times = []
+        times, endings = [], []
         for index in range(moves + 1):
             position, quaternion = _poses()[index % 2]
             sent = time.monotonic()
             keyframe(protocol.KeyframeCommand(0, index, position, quaternion, True, False,
                                               probe.now_ns()).to_msg())
 
-            def status(state: str, index: int = index) -> float | None:
-                return next((t for t, m in list(statuses)
+            def status(states: tuple[str, ...], index: int = index):
+                return next(((t, s) for t, m in list(statuses)
                              if (s := protocol.MotionStatus.from_msg(m)).step == index
-                             and s.state == state), None)
-            executing = _wait(lambda: status('executing') or status('refused'), 30.0,
-                              f'the status of move {index}', nodes)
-            _wait(lambda: status('done'), 30.0, f'move {index} done', nodes)
+                             and s.state in states), None)
+            executing, answer = _wait(lambda: status(('executing', 'refused', 'rejected')),
+                                      30.0, f'the status of move {index}', nodes)
+            if answer.state != 'executing':
+                raise RuntimeError(f'benchmark move {index} {answer.state} ({answer.reason}): '
+                                   f'{answer.message}')
+            if while_executing is not None:
+                while_executing(index, {n.label: n for n in nodes})
+            _, end = _wait(lambda: status(('done', 'stopped')), 30.0, f'move {index} ended',
+                           nodes)
+            endings.append('done' if end.state == 'done' else f'stopped:{end.reason}')
             if index:
                 times.append(executing - sent)
-        return times
+        return times, endings
     finally:
         probe.close()
         for node in nodes:
@@ -300,12 +316,15 @@ def bench_node_suite(configs: tuple[str, ...], *, frames: int, quick: bool,
                                 ratio_override=dds.median_s / ref.median_s))
         if include_executor:
             moves = 2 if quick else frames
-            dds = timing_of(executor_through_dds(moves, domain_id=domain_id + len(configs),
-                                                 log_dir=Path(scratch) / 'ros'))
-            ref = timing_of(executor_in_process(moves))
+            times, endings = executor_through_dds(moves, domain_id=domain_id + len(configs),
+                                                  log_dir=Path(scratch) / 'ros')
+            dds, ref = timing_of(times), timing_of(executor_in_process(moves))
+            stopped = [e for e in endings if e != 'done']
             rows.append(Row('suite', 'executor planning, DDS (keyframe -> executing)', dds,
                             'LinearMotionPlanner.plan', ref,
                             note=f'p95 {dds.p95_s * 1e3:.1f} ms vs {ref.p95_s * 1e3:.1f} ms; '
-                                 '6 cm moves between two demo keyframes',
+                                 '6 cm moves between two demo keyframes' + (
+                                     f'; {len(stopped)} of {len(endings)} moves stopped '
+                                     f'({", ".join(sorted(set(stopped)))})' if stopped else ''),
                             ratio_override=dds.median_s / ref.median_s))
     return rows
