@@ -125,6 +125,9 @@ augment:
   yaw_deg: 0.0
   max_tries: 10
   # The whole world scaled about the table plane (objects of other sizes, AugmentConfig.scale):
-  # 1.0 = off, as models/cpu was trained.
+  # 1.0 = off, as models/cpu was trained. 1.2, same recipe, 8000 / 10000 steps: GNFactor
+  # slide_block 18.7 -> 37.3 / 50.7%, `larger` 46.7 -> 83.3 / 76.7%, all tasks 71.3 -> 70.4 /
+  # 74.2%, but new_position 56.7 -> 40 / 30% and PerAct then generalizes better (64.2 vs 60.0%
+  # at 10000): not shipped (bench/learning_scale/results.md).
   scale: 1.0
   scale_pivot_z: 0.0            # the table top (the arm's base stands on it)
