@@ -303,3 +303,26 @@ def test_cli_against_an_earlier_evaluation_appends_the_paired_table(tmp_path):
     with pytest.raises(FileNotFoundError, match='no .*results.json'):
         eval_cli.run(parser.parse_args(['--do-nothing', *common, '--against',
                                         str(tmp_path / 'none'), '--out', str(tmp_path / 'x')]))
+
+
+def test_demo_variations_reads_the_shipped_bags_metadata(tmp_path):
+    from gnfactor_ros.training.evaluate import demo_variations
+    bags = sorted(p for p in share_dir('bags').iterdir() if p.is_dir())
+    got = demo_variations(bags)
+    # Each bag's /sim/episode record names its task and variation; the shipped bags are named
+    # task_vNN_sSEED after them, so the names are an independent reference.
+    want: dict[str, set[int]] = {}
+    for bag in bags:
+        task, variation = bag.name.rsplit('_v', 1)
+        want.setdefault(task, set()).add(int(variation.split('_')[0]))
+    assert got == {task: sorted(v) for task, v in want.items()}
+    # A bag that is not a `gnfactor sim record` demo (no custom_data) is named.
+    import shutil
+    import yaml
+    plain = tmp_path / 'plain'
+    shutil.copytree(bags[0], plain)
+    meta = yaml.safe_load((plain / 'metadata.yaml').read_text())
+    meta['rosbag2_bagfile_information'].pop('custom_data')
+    (plain / 'metadata.yaml').write_text(yaml.safe_dump(meta))
+    with pytest.raises(ValueError, match=f'bag {plain}: no /sim/episode record'):
+        demo_variations([plain])

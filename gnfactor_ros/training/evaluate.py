@@ -301,12 +301,17 @@ def evaluate(policy_factory: Callable[[SimCell], EvalPolicy], *, tasks: Sequence
 
 
 def demo_variations(bags: Sequence[Path]) -> dict[str, list[int]]:
-    """Per task, the variations that simulated demo bags cover (their /sim/episode records)."""
+    """Per task, the variations that simulated demo bags cover (their /sim/episode records).
+
+    Reads only each bag's metadata.yaml (its custom_data): decoding the frames, as load_episode
+    does, took 300 s for the 480 demo bags on a loaded 2-core machine, this 17 s.
+    """
     import yaml
-    from gnfactor_ros.data.bag_reader import load_episode
+    from gnfactor_ros.data.bag_reader import custom_data
+    loader = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)              # libyaml when present
     found: dict[str, set[int]] = {}
     for bag in bags:
-        record = yaml.safe_load(load_episode(Path(bag)).custom.get('episode', '{}')) or {}
+        record = yaml.load(custom_data(Path(bag)).get('episode', '{}'), Loader=loader) or {}
         if 'task' not in record:
             raise ValueError(f'bag {bag}: no /sim/episode record with its task and variation '
                              '(expected a bag recorded by gnfactor sim record)')
@@ -323,8 +328,8 @@ class BagExpertPredictor:
     def predict(self, query: KeyframeQuery) -> ContinuousAction:
         if query.bag not in self._keyframes:
             import yaml
-            from gnfactor_ros.data.bag_reader import load_episode
-            record = yaml.safe_load(load_episode(Path(query.bag)).custom.get('episode', '{}'))
+            from gnfactor_ros.data.bag_reader import custom_data
+            record = yaml.safe_load(custom_data(Path(query.bag)).get('episode', '{}'))
             self._keyframes[query.bag] = [ContinuousAction(
                 np.asarray(k['position']), np.asarray(k['quaternion_xyzw']),
                 bool(k['gripper_open']), bool(k['ignore_collision']))
