@@ -1,5 +1,6 @@
 """gnfactor bench learning: both trained alike, evaluated on the same episodes, resumable."""
 
+import dataclasses
 import json
 import shutil
 
@@ -112,7 +113,31 @@ def test_the_second_run_reuses_the_finished_stages(bench):
     config, _, result, first_eval, peract_eval = bench
     assert peract_eval.stat().st_mtime_ns == first_eval     # not evaluated again
     saved = EvalResults.from_dict(json.loads(peract_eval.read_text()))
-    assert saved == result.outcomes['peract'].results
+    general = EvalResults.from_dict(json.loads(
+        (config.out / 'peract' / 'eval_generalization' / 'results.json').read_text()))
+    combined = EvalResults(saved.records + general.records, max_steps=saved.max_steps)
+    assert combined == result.outcomes['peract'].results
+    assert {r.variant for r in saved.records} == {'train'}
+    assert {r.variant for r in general.records} == {'distractor'}
+
+
+def test_more_generalization_seeds_rerun_only_the_generalization(bench, tmp_path):
+    config, _, result, *_ = bench
+    wider = dataclasses.replace(config, out=tmp_path / 'run', generalization_seeds=(0, 1))
+    shutil.copytree(config.out, wider.out)                  # the module's run stays as it was
+    peract_eval = wider.out / 'peract' / 'eval' / 'results.json'
+    general_eval = wider.out / 'peract' / 'eval_generalization' / 'results.json'
+    first_eval, before = peract_eval.stat().st_mtime_ns, general_eval.stat().st_mtime_ns
+    again = run_learning_bench(wider, only=('peract',))
+    assert again is None                                    # gnfactor not asked for
+    assert peract_eval.stat().st_mtime_ns == first_eval     # the train evaluation is reused
+    assert general_eval.stat().st_mtime_ns != before
+    records = EvalResults.from_dict(json.loads(general_eval.read_text())).records
+    assert sorted(r.seed for r in records) == [0, 1]
+    text = comparison_markdown(wider, result.outcomes)
+    assert '1 episodes per task and seed, seeds [0, 1].' in text
+    with pytest.raises(ValueError, match='generalization_seeds'):
+        dataclasses.replace(config, generalization_seeds=())
 
 
 def test_table_puts_both_side_by_side_with_the_paper_reference(bench):

@@ -48,9 +48,12 @@ class LearningBenchConfig:
     episodes: int = 25                     # closed-loop episodes per task and seed (train)
     seeds: tuple[int, ...] = (0, 1, 2)
     variants: tuple[str, ...] = ('train',)
-    # Generalization variants (distractor, larger, ...): episodes per task, seed 0 only.
+    # Generalization variants (distractor, larger, ...): episodes per task and seed, on these
+    # seeds. At 5 episodes on one seed (30 per variant) one episode moves a variant by 3.3
+    # points and the GNFactor / PerAct ratio by about 0.1x between trainings.
     generalization: tuple[str, ...] = ('distractor', 'larger', 'smaller', 'new_position')
     generalization_episodes: int = 5
+    generalization_seeds: tuple[int, ...] = (0,)
     # Success against training steps: every curve_every steps' checkpoint, curve_episodes per
     # task on seed 0 (0: no curve).
     curve_every: int = 500
@@ -74,6 +77,7 @@ class LearningBenchConfig:
                            else self.out / 'demos')
         object.__setattr__(self, 'generalization', tuple(self.generalization))
         object.__setattr__(self, 'seeds', tuple(self.seeds))
+        object.__setattr__(self, 'generalization_seeds', tuple(self.generalization_seeds))
         object.__setattr__(self, 'variants', tuple(self.variants))
         from gnfactor_ros.sim.tasks import TASKS, VARIANTS
         object.__setattr__(self, 'tasks', tuple(self.tasks) or tuple(TASKS))
@@ -99,6 +103,9 @@ class LearningBenchConfig:
         if self.demos_per_task < 0 or self.curve_episodes < 0:
             raise ValueError(f'learning bench demos_per_task={self.demos_per_task}, '
                              f'curve_episodes={self.curve_episodes}: expected >= 0')
+        if self.generalization and not self.generalization_seeds:
+            raise ValueError(f'learning bench generalization={list(self.generalization)} with '
+                             'no generalization_seeds: expected at least one seed')
         if self.heldout_per_task < 0 or not self.seeds or not self.variants:
             raise ValueError(f'learning bench heldout_per_task={self.heldout_per_task}, '
                              f'seeds={self.seeds}, variants={self.variants}: expected >= 0 '
@@ -223,44 +230,62 @@ def dataset_config(config: LearningBenchConfig):
 
 def evaluate_policy(config: LearningBenchConfig, name: str, checkpoint: Path,
                     heldout: list[Path]) -> tuple[EvalResults, dict | None]:
-    """Closed loop + offline, or the saved results of the same checkpoint and settings."""
+    """Closed loop (train variants, then generalization) + offline, each stage reused while its
+    checkpoint and settings hold: OUT/<name>/eval and OUT/<name>/eval_generalization, so that
+    more generalization episodes do not re-run the train evaluation."""
     from gnfactor_ros.model.checkpoint import read_checkpoint
     from gnfactor_ros.suite.bag_play_plan import bag_sequence
-    from gnfactor_ros.training.evaluate import (CheckpointPolicy, demo_variations, evaluate,
-                                                offline_metrics)
+    from gnfactor_ros.training.evaluate import CheckpointPolicy, demo_variations, offline_metrics
     variations = (demo_variations(bag_sequence(config.bags)) if config.variations == 'demos'
                   else None)
-    settings = {'checkpoint_step': int(read_checkpoint(checkpoint)['step']),
-                'variations': variations, 'tasks': list(config.tasks), 'episodes': config.episodes,
-                'seeds': list(config.seeds), 'variants': list(config.variants),
-                'max_steps': config.max_steps,
-                'steps_per_expert_keyframe': config.steps_per_expert_keyframe,
-                'heldout': [p.name for p in heldout],
-                'generalization': [list(config.generalization), config.generalization_episodes]}
-    saved = config.out / name / 'eval' / 'results.json'
+    common = {'checkpoint_step': int(read_checkpoint(checkpoint)['step']),
+              'variations': variations, 'tasks': list(config.tasks),
+              'max_steps': config.max_steps,
+              'steps_per_expert_keyframe': config.steps_per_expert_keyframe}
+    policy = None
+
+    def loaded() -> CheckpointPolicy:               # only when some stage has to run
+        nonlocal policy
+        policy = policy or CheckpointPolicy(checkpoint, config.device)
+        return policy
+
+    main_settings = {**common, 'episodes': config.episodes, 'seeds': list(config.seeds),
+                     'variants': list(config.variants), 'heldout': [p.name for p in heldout]}
+    results, offline = _cached_evaluation(
+        config, name, 'eval', main_settings, loaded,
+        lambda p: offline_metrics(p, heldout, progress=config.progress) if heldout else None)
+    if config.generalization:
+        general_settings = {**common, 'episodes': config.generalization_episodes,
+                            'seeds': list(config.generalization_seeds),
+                            'variants': list(config.generalization)}
+        general, _ = _cached_evaluation(config, name, 'eval_generalization', general_settings,
+                                        loaded, lambda p: None)
+        results = EvalResults(results.records + general.records, max_steps=config.max_steps)
+    return results, offline
+
+
+def _cached_evaluation(config: LearningBenchConfig, name: str, stage: str, settings: dict,
+                       policy, offline) -> tuple[EvalResults, dict | None]:
+    """evaluate() on settings' episodes, or OUT/<name>/<stage>/results.json when it was written
+    with the same settings. policy() loads the policy; offline(policy) adds offline metrics."""
+    from gnfactor_ros.training.evaluate import evaluate
+    saved = config.out / name / stage / 'results.json'
     if saved.is_file():
         data = json.loads(saved.read_text())
         if data.get('bench_settings') == settings:
             print(f'{name}: reusing the evaluation in {saved.parent}')
             return EvalResults.from_dict(data), data.get('offline')
-    policy = CheckpointPolicy(checkpoint, config.device)
-    results = evaluate(lambda cell: policy, tasks=list(config.tasks),
-                       episodes_per_task=config.episodes, seeds=config.seeds,
-                       variants=config.variants, max_steps=config.max_steps,
-                       steps_per_expert_keyframe=config.steps_per_expert_keyframe,
-                       progress=config.progress, variations=variations)
-    if config.generalization:
-        # Seed 0 only: the new layouts are what varies, and they cost as much as the main run.
-        general = evaluate(lambda cell: policy, tasks=list(config.tasks),
-                           episodes_per_task=config.generalization_episodes, seeds=(0,),
-                           variants=config.generalization, max_steps=config.max_steps,
-                           steps_per_expert_keyframe=config.steps_per_expert_keyframe,
-                           progress=config.progress, variations=variations)
-        results = EvalResults(results.records + general.records, max_steps=config.max_steps)
-    offline = offline_metrics(policy, heldout, progress=config.progress) if heldout else None
-    write_report(results, saved.parent, title=f'Closed-loop evaluation: {name}',
-                 offline=offline, extra={'policy': policy.described, 'bench_settings': settings})
-    return results, offline
+    predictor = policy()
+    results = evaluate(lambda cell: predictor, tasks=settings['tasks'],
+                       episodes_per_task=settings['episodes'], seeds=tuple(settings['seeds']),
+                       variants=tuple(settings['variants']), max_steps=settings['max_steps'],
+                       steps_per_expert_keyframe=settings['steps_per_expert_keyframe'],
+                       progress=config.progress, variations=settings['variations'])
+    metrics = offline(predictor)
+    write_report(results, saved.parent, title=f'Closed-loop evaluation: {name} ({stage})',
+                 offline=metrics, extra={'policy': predictor.described,
+                                         'bench_settings': settings})
+    return results, metrics
 
 
 def success_curve(config: LearningBenchConfig, name: str) -> list[dict]:
@@ -379,6 +404,8 @@ def ship(result: LearningBenchResult, config: LearningBenchConfig, folder: Path)
         for source, target in ((run / 'train_log.csv', f'{name}_train_log.csv'),
                                (run / 'curves.png', f'{name}_curves.png'),
                                (run / 'eval' / 'results.md', f'{name}_eval.md'),
+                               (run / 'eval_generalization' / 'results.md',
+                                f'{name}_eval_generalization.md'),
                                (run / 'eval' / 'success.png', f'{name}_success.png')):
             if source.is_file():
                 written.append(Path(shutil.copyfile(source, folder / target)))
@@ -424,8 +451,9 @@ def comparison_markdown(config: LearningBenchConfig, outcomes: dict[str, PolicyO
         a, b = _success(gn, variant), _success(pa, variant)
         lines += [f'## Variant `{variant}`', '']
         if variant in config.generalization:
-            lines += [f'Generalization: {config.generalization_episodes} episodes per task, '
-                      'seed 0 (std 0).', '']
+            seeds = list(config.generalization_seeds)
+            lines += [f'Generalization: {config.generalization_episodes} episodes per task and '
+                      f'seed, seeds {seeds}' + (' (std 0).' if len(seeds) == 1 else '.'), '']
         lines += [
                   '| task | PerAct | GNFactor | GNFactor / PerAct |', '|---|---:|---:|---:|']
         for task in [t for t in a if t != ALL] + [ALL]:

@@ -57,10 +57,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                           help='of those, how many carry the orbit views that supervise the '
                                'field (seeds 0..M-1; default: all)')
     learning.add_argument('--generalization', nargs='*', default=list(defaults.generalization),
-                          help='generalization variants evaluated on seed 0')
+                          help='generalization variants, evaluated on --generalization-seeds')
     learning.add_argument('--generalization-episodes', type=int,
                           default=defaults.generalization_episodes,
-                          help='episodes per task for each generalization variant')
+                          help='episodes per task and seed for each generalization variant')
+    learning.add_argument('--generalization-seeds', type=int, nargs='+',
+                          default=list(defaults.generalization_seeds),
+                          help='evaluation seeds of the generalization variants')
     learning.add_argument('--curve-every', type=int, default=defaults.curve_every,
                           help='success against steps: every N steps\' checkpoint')
     learning.add_argument('--curve-episodes', type=int, default=defaults.curve_episodes,
@@ -146,7 +149,8 @@ def run_learning(args: argparse.Namespace) -> int:
         instruction_alternatives=not args.no_instruction_alternatives,
         demos_per_task=args.demos_per_task,
         orbit_demos_per_task=args.orbit_demos_per_task, generalization=tuple(args.generalization),
-        generalization_episodes=args.generalization_episodes, curve_every=args.curve_every,
+        generalization_episodes=args.generalization_episodes,
+        generalization_seeds=tuple(args.generalization_seeds), curve_every=args.curve_every,
         curve_episodes=args.curve_episodes,
         progress=not args.no_progress)
     result = run_learning_bench(config, tuple(args.only))
