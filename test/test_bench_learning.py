@@ -74,7 +74,8 @@ def test_success_against_steps_and_keyframe_metrics(bench):
         assert all(p['episodes'] == 1 and 0.0 <= p['success'] <= 1.0 for p in curve)
         offline = result.outcomes[name].offline['all']
         for key in ('translation_voxel_accuracy', 'translation_within_1cm',
-                    'rotation_within_10deg', 'gripper_accuracy_keyframe'):
+                    'rotation_within_10deg', 'rotation_within_10deg_half_turn',
+                    'gripper_accuracy_keyframe'):
             assert 0.0 <= offline[key] <= 1.0
     png = result.paths['curve'].read_bytes()
     assert png[:8] == b'\x89PNG\r\n\x1a\n'

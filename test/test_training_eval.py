@@ -225,6 +225,25 @@ def test_offline_metrics_of_the_expert_are_exact_and_of_a_perturbed_answer_worse
     assert bad['rotation_accuracy'] == 0.0 and bad['gripper_accuracy'] == 0.0
 
 
+class _HalfTurned(BagExpertPredictor):
+    """The expert's keyframes turned half a turn about the gripper's own z (fingers swapped)."""
+
+    def predict(self, query):
+        k = super().predict(query)
+        return ContinuousAction(k.position, quaternion_multiply(k.quaternion_xyzw,
+                                                                np.array([0.0, 0.0, 1.0, 0.0])),
+                                k.gripper_open, k.ignore_collision)
+
+
+def test_rotation_within_10deg_half_turn_forgives_only_the_fingers_swapping():
+    half = offline_metrics(_HalfTurned(), [BAG], progress=False)['all']
+    assert half['rotation_within_10deg'] == 0.0                  # 180 degrees off
+    assert half['rotation_within_10deg_half_turn'] == 1.0        # the same grasp
+    assert half['translation_within_1cm'] == 1.0
+    turned = offline_metrics(_Perturbed(), [BAG], progress=False)['all']   # 20 deg about z
+    assert turned['rotation_within_10deg'] == turned['rotation_within_10deg_half_turn'] == 0.0
+
+
 def _records(task, variant, rates):
     """Two episodes per seed with the given success rate (0, 0.5 or 1) per seed."""
     out = []

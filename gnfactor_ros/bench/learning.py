@@ -487,13 +487,16 @@ def comparison_markdown(config: LearningBenchConfig, outcomes: dict[str, PolicyO
               'one is named for reference, never picked on the evaluation episodes.', '',
               '## Per-keyframe metrics on held-out demo bags', '',
               '| policy | exact voxel | translation <= 1 cm | rotation <= 10 deg '
-              '| gripper |', '|---|---:|---:|---:|---:|']
+              '| ... or half a turn about the gripper z | gripper |',
+              '|---|---:|---:|---:|---:|---:|']
     for outcome in (pa, gn):
         off = (outcome.offline or {}).get('all', {})
         if 'translation_voxel_accuracy' in off:
+            half = off.get('rotation_within_10deg_half_turn')     # not in older evaluations
             lines.append(f"| {outcome.name} | {100 * off['translation_voxel_accuracy']:.1f}% | "
                          f"{100 * off['translation_within_1cm']:.1f}% | "
                          f"{100 * off['rotation_within_10deg']:.1f}% | "
+                         + (f'{100 * half:.1f}%' if half is not None else '-') + ' | '
                          f"{100 * off['gripper_accuracy_keyframe']:.1f}% |")
     lines += ['', '## Training and offline keyframe metrics (held-out demo bags)', '',
               '| policy | training time | action loss (last 50 logs) '

@@ -415,11 +415,16 @@ def keyframe_precision(pairs: Sequence[tuple[ContinuousAction, object]],
     """The per-keyframe metrics that predict closed-loop success (issue 12's audit: 1 cm of
     translation noise costs 29 points of success, 20 deg of yaw 4): fractions of predictions
     (action, target step with position / quaternion_xyzw / gripper_open) with the exact
-    translation voxel, translation within 1 cm, rotation within 10 deg, the right gripper."""
-    from gnfactor_ros.core.rotation import quaternion_angular_distance
+    translation voxel, translation within 1 cm, rotation within 10 deg, the right gripper.
+
+    rotation_within_10deg_half_turn also counts a keyframe turned half a turn about the gripper's
+    own z (the approach axis; the fingers slide along y) as right: the two fingers swap and the
+    grasp is the same one, which the plain metric calls 180 degrees wrong."""
+    from gnfactor_ros.core.rotation import quaternion_angular_distance, quaternion_multiply
     if not pairs:
         return {}
-    voxel, within_cm, within_deg, gripper = [], [], [], []
+    half_turn_z = np.array([0.0, 0.0, 1.0, 0.0])               # xyzw: pi about the body's z
+    voxel, within_cm, within_deg, within_deg_half, gripper = [], [], [], [], []
     for action, target in pairs:
         predicted = coder.encode(np.asarray(action.position), np.asarray(action.quaternion_xyzw),
                                  bool(action.gripper_open), False)
@@ -427,10 +432,16 @@ def keyframe_precision(pairs: Sequence[tuple[ContinuousAction, object]],
                                 bool(target.gripper_open), False)
         voxel.append(np.array_equal(predicted.translation_index, expected.translation_index))
         within_cm.append(np.linalg.norm(np.asarray(action.position) - target.position) <= 0.01)
-        within_deg.append(np.degrees(quaternion_angular_distance(
-            np.asarray(action.quaternion_xyzw), np.asarray(target.quaternion_xyzw))) <= 10.0)
+        predicted_q, target_q = (np.asarray(action.quaternion_xyzw),
+                                 np.asarray(target.quaternion_xyzw))
+        degrees = np.degrees(quaternion_angular_distance(predicted_q, target_q))
+        flipped = np.degrees(quaternion_angular_distance(
+            predicted_q, quaternion_multiply(target_q, half_turn_z)))
+        within_deg.append(degrees <= 10.0)
+        within_deg_half.append(min(degrees, flipped) <= 10.0)
         gripper.append(bool(action.gripper_open) == bool(target.gripper_open))
     return {'translation_voxel_accuracy': round(float(np.mean(voxel)), 3),
             'translation_within_1cm': round(float(np.mean(within_cm)), 3),
             'rotation_within_10deg': round(float(np.mean(within_deg)), 3),
+            'rotation_within_10deg_half_turn': round(float(np.mean(within_deg_half)), 3),
             'gripper_accuracy_keyframe': round(float(np.mean(gripper)), 3)}
