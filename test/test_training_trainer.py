@@ -5,11 +5,13 @@ The model is the cpu config shrunk further (16^3 voxels, a few channels) so a st
 milliseconds; the dataset is in memory and draws its rays from the global RNG like the real one.
 """
 
+import dataclasses
 import datetime
 import os
 import socket
 
 import numpy as np
+
 import pytest
 import torch
 import torch.distributed as dist
@@ -162,6 +164,20 @@ def test_resume_continues_bit_for_bit(tmp_path):
         dataset.manifest_hash = 'other'
         train(TrainConfig(model_config=tiny_config(), out=tmp_path / 'split', steps=5,
                           batch_size=2, render_every=0), dataset, progress=False)
+
+
+def test_resume_accepts_a_checkpoint_older_than_a_defaulted_field_only(tmp_path):
+    first = _run(tmp_path, 'old', steps=2)
+    for path in first.checkpoint.parent.glob('*.pt'):   # step_*.pt and last.pt
+        payload = torch.load(path, weights_only=False)
+        del payload['config']['augment']['scale']    # written before augment.scale existed
+        torch.save(payload, path)
+    resumed = _run(tmp_path, 'old', steps=4)          # its default (1.0) is what it trained with
+    assert read_checkpoint(resumed.checkpoint)['step'] == 4
+    changed = dataclasses.replace(tiny_config(), augment=dataclasses.replace(
+        tiny_config().augment, scale=1.2))
+    with pytest.raises(ValueError, match=r"differs in \['augment'\]"):
+        _run(tmp_path, 'old', steps=6, model_config=changed)
 
 
 def test_peract_baseline_has_no_field(tmp_path):

@@ -25,7 +25,7 @@ from tqdm import tqdm
 
 from gnfactor_ros.core.atomic import atomic_copy
 from gnfactor_ros.model.checkpoint import read_checkpoint, save_checkpoint
-from gnfactor_ros.model.config import GNFactorConfig
+from gnfactor_ros.model.config import config_from_dict, GNFactorConfig
 from gnfactor_ros.model.lamb import build_optimizer, learning_rate
 from gnfactor_ros.model.policy import GNFactorPolicy
 from gnfactor_ros.training import distributed as dist_utils
@@ -225,9 +225,13 @@ def compute_gradients(model: torch.nn.Module, batch: dict[str, torch.Tensor]) ->
 def _resume(path: Path, policy: GNFactorPolicy, optimizer: torch.optim.Optimizer,
             config: TrainConfig, manifest_hash: str) -> tuple[int, float]:
     payload = read_checkpoint(path)
-    if payload['config'] != config.policy_config.to_dict():
+    # Through config_from_dict, as load_checkpoint reads it: a field added since the checkpoint
+    # was written takes its default, which is what the code did before the field existed.
+    if config_from_dict(payload['config']) != config.policy_config:
+        different = [k for k, v in config.policy_config.to_dict().items()
+                     if config_from_dict(payload['config']).to_dict().get(k) != v]
         raise ValueError(f'cannot resume from {path}: it was trained with a different model '
-                         'config; use a new --out or the same config')
+                         f'config (differs in {different}); use a new --out or the same config')
     if payload['data_manifest_hash'] != manifest_hash:
         raise ValueError(f'cannot resume from {path}: its data manifest '
                          f'{payload["data_manifest_hash"]!r} differs from the dataset\'s '
