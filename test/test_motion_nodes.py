@@ -107,6 +107,22 @@ class Rig:
                  for m in self.probe.messages(protocol.DIAGNOSTICS)]
         return next((v for v in reversed(found) if v is not None), None)
 
+    def release(self, publish=None):
+        """Release the e-stop (through `publish`, else the rig's latched publisher) and wait
+        until the executor says so on /diagnostics: the stand-in and the executor get the
+        release on their own subscriptions, so one node's release says nothing of the other's."""
+        since = len(self.probe.messages(protocol.DIAGNOSTICS))
+        (publish or self.estop)(protocol.emergency_stop(False))
+
+        def executor_released():
+            for m in self.probe.messages(protocol.DIAGNOSTICS)[since:]:
+                for status in m.status:
+                    if status.name == 'gnfactor_ros: linear_motion_executor' \
+                            and 'emergency stop' not in status.message:
+                        return True
+            return False
+        self.wait(executor_released, 15, 'the executor to report the e-stop released')
+
 
 @pytest.fixture(scope='module')
 def rig(tmp_path_factory):
@@ -202,8 +218,7 @@ def test_an_emergency_stop_halts_the_arm_within_one_control_period(rig):
         assert 0 < received - pressed < 200_000_000
         assert rig.send([0.4, 0.1, 0.25]) and rig.finished(rig.step).reason == 'emergency_stop'
     finally:                                # never leave the shared rig halted
-        rig.estop(protocol.emergency_stop(False))
-        time.sleep(0.2)
+        rig.release()
 
 
 def _estop_publisher(probe, offered, nodes, wait):
@@ -251,14 +266,14 @@ def test_an_emergency_stop_of_any_qos_halts_the_executor_and_the_stand_in(rig, o
         # One sample, one halt and one stop, though it matched up to three subscriptions.
         assert rig.sim.output().count('emergency stop ACTIVE') == halted + 1
         assert [s.state for s in rig.statuses(step)] == ['executing', 'stopped']
-        estop(protocol.emergency_stop(False))          # released through the same QoS
+        rig.release(estop)                             # released through the same QoS
         rig.wait(lambda: rig.sim.output().count('emergency stop released') > released, 15,
                  'the release')
         # Back where it started: the tests after this one find the arm as they would without.
-        assert rig.finished(rig.send(position), 30).state == 'done'
+        back = rig.finished(rig.send(position), 30)
+        assert back.state == 'done', back
     finally:                                # never leave the shared rig halted
-        rig.estop(protocol.emergency_stop(False))
-        time.sleep(0.2)
+        rig.release()
 
 
 def test_a_latched_stop_published_before_the_nodes_start_holds_them(tmp_path, dds_domain):
