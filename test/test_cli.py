@@ -88,6 +88,20 @@ def test_launch_refuses_a_bad_parameter_in_one_line_before_any_node_starts(
     assert 'started' not in result.stdout and not (tmp_path / 'run').exists(), result.stdout
 
 
+def test_torch_threads_sets_the_commands_threads_and_refuses_zero(capsys):
+    import torch
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        assert main(['--torch-threads', '1', 'info', '--config', 'cpu']) == 0
+        assert torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(before)
+    with pytest.raises(SystemExit):
+        main(['--torch-threads', '0', 'info'])
+    assert '--torch-threads 0: expected >= 1' in capsys.readouterr().err
+
+
 def test_bench_rejects_an_unknown_group(capsys):
     assert main(['bench', 'voxelizr']) == 2
     assert "unknown benchmark group(s) ['voxelizr']" in capsys.readouterr().err

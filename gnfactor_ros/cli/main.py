@@ -18,6 +18,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog='gnfactor', description='GNFactor for an xArm7 cell: run, inspect and benchmark.')
     parser.add_argument('-v', '--verbose', action='store_true', help='debug logging')
+    parser.add_argument('--torch-threads', type=int, metavar='N',
+                        help="torch's intra-op threads for this command (default: torch's, one "
+                             'per core); 1 for each of several commands sharing the cores')
     sub = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
     for name, module in SUBCOMMANDS.items():
         module.add_arguments(sub.add_parser(name, help=module.HELP, description=module.HELP))
@@ -25,7 +28,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.torch_threads is not None:
+        if args.torch_threads < 1:
+            parser.error(f'--torch-threads {args.torch_threads}: expected >= 1')
+        import torch
+        # Two evaluations side by side at torch's default of one thread per core each run
+        # oversubscribed; the bench's own evaluations set one thread per process.
+        torch.set_num_threads(args.torch_threads)
     keep_freed_memory()
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format='%(levelname)s %(name)s: %(message)s')
