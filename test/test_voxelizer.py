@@ -9,7 +9,7 @@ import torch
 
 from gnfactor_ros.core.scene import SceneConfig
 from gnfactor_ros.core.voxelizer import Voxelizer
-from gnfactor_ros.core.voxelizer_reference import reference_voxelize
+from gnfactor_ros.core.voxelizer_reference import DenseScatterVoxelizer, reference_voxelize
 
 DEVICES = ['cpu'] + (['cuda'] if torch.cuda.is_available() else [])
 # Binary-exact bounds so hand-computed indices have no rounding: res = (0.25, 0.5, 1.0).
@@ -259,6 +259,23 @@ def test_backends_are_bit_identical_to_the_float32_oracle(scene, colour):
     # The float64 loop reference agrees to float32 rounding.
     np.testing.assert_allclose(results['numpy'].grid.numpy(),
                                reference_voxelize(pts, colors, scene), atol=1e-6, rtol=0.0)
+
+
+@pytest.mark.parametrize('scene', BIT_SCENES, ids=lambda s: f'{s.voxel_size}-{s.channel_order}')
+def test_the_benchs_peract_algorithm_reference_gives_the_same_grid(scene):
+    """The bench's peer (PerAct's dense scatter) computes the same grid, so its time is a fair
+    reference: bit for bit, but for the index channels it writes into empty voxels too."""
+    pts = _face_cloud(scene, 10 * scene.voxel_size, seed=3)                 # (20 N, 3): sparse
+    colors = np.random.default_rng(2).integers(0, 256, size=(pts.shape[0], 3), dtype=np.uint8)
+    expected = Voxelizer(scene).voxelize(pts, colors).grid                   # (10, N, N, N)
+    dense = DenseScatterVoxelizer(scene).voxelize(torch.from_numpy(pts), torch.from_numpy(colors))
+    assert dense.shape == expected.shape and dense.dtype == torch.float32
+    occupied = dense[9] > 0                                                  # (N, N, N)
+    assert torch.equal(dense[9], expected[9]) and 0 < int(occupied.sum()) < occupied.numel()
+    assert torch.equal(torch.where(occupied, dense, torch.zeros(())), expected)
+    n = scene.voxel_size
+    empty = torch.nonzero(~occupied)[-1]                                     # (3,) an empty voxel
+    assert torch.equal(dense[6:9, empty[0], empty[1], empty[2]], empty.to(torch.float32) / n)
 
 
 @pytest.mark.parametrize('backend', ['numpy', 'torch'])

@@ -2,8 +2,9 @@
 
 - voxelizer: the keyframe pipeline's cloud -> grid stage vs the plain reference, on 128x128 and
   640x480 clouds of its frame -> cloud stage, per config; and the CPU's numpy path vs the torch
-  path (the previous implementation) at 640x480, interleaved; the voxelizer node's step (cloud
-  -> grid message) from the occupied voxels vs through the dense grid, interleaved;
+  path (the previous implementation) at 640x480, interleaved; the same against PerAct's
+  algorithm (voxelizer_reference.DenseScatterVoxelizer), interleaved; the voxelizer node's step
+  (cloud -> grid message) from the occupied voxels vs through the dense grid, interleaved;
 - attention: fused scaled_dot_product_attention vs einsum attention of the Perceiver's shapes;
 - policy forward (select_action's network pass) at the paper and cpu configs, fp32 and bf16
   (`gnfactor bench precision`, bench/precision.py: bf16's agreement with fp32 on bags);
@@ -26,7 +27,7 @@ from gnfactor_ros.bench.timing import (BenchSettings, measure, measure_interleav
 from gnfactor_ros.core.camera import CameraIntrinsics
 from gnfactor_ros.core.synthetic_scene import render_tabletop
 from gnfactor_ros.core.voxelizer import Voxelizer
-from gnfactor_ros.core.voxelizer_reference import reference_voxelize
+from gnfactor_ros.core.voxelizer_reference import DenseScatterVoxelizer, reference_voxelize
 from gnfactor_ros.data.clouds import grid_to_cloud, sparse_to_cloud
 from gnfactor_ros.model.attention import Attention
 from gnfactor_ros.model.batch import BatchKey, random_batch
@@ -74,6 +75,15 @@ def bench_voxelizer(settings: BenchSettings) -> list[Row]:
             rows.append(Row('voxelizer', f'{case}, numpy path', numpy_s,
                             'torch path (previous), interleaved', torch_s,
                             f'bit-identical grids; torch {torch.get_num_threads()} threads'))
+        # The peer: PerAct's VoxelGrid algorithm (a dense scatter over the whole padded grid),
+        # the same grid (test_voxelizer); issue 15's goal is >= 3x it.
+        peer = DenseScatterVoxelizer(scene, device=settings.device)
+        ours_s, peer_s = measure_interleaved(
+            lambda: cloud_to_grid.voxelize(points, colors),
+            lambda: peer.voxelize(points, colors), repeats=4 * settings.repeats)
+        rows.append(Row('voxelizer', f'{case}, vs PerAct', ours_s,
+                        "PerAct's algorithm (dense scatter), interleaved", peer_s,
+                        f'same grid; torch {torch.get_num_threads()} threads'))
         # The voxelizer node's whole step: cloud -> grid message, from the occupied voxels
         # (voxelize_sparse) vs through the dense grid (the previous node), interleaved.
         sparse_s, dense_s = measure_interleaved(
