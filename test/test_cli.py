@@ -60,7 +60,8 @@ def test_bench_quick_runs_every_group(tmp_path, capsys):
     assert 'autograd through 27 slices (previous)' in table          # the Q_trans head row
     assert 'max + spatial softmax + gather as autograd ops (previous)' in table  # read-out
     assert 'cpu bf16 (batch 1, no grad)' in table and 'of the bf16 matmul' in table
-    for previous in ('nn.Conv3d (previous)', 'no exp floor (previous)', 'cat, then FiLM'):
+    for previous in ('nn.Conv3d (previous)', 'no exp floor (previous)', 'cat, then FiLM',
+                     'chunk @ [c, 1] (previous)'):
         assert previous in table, previous                            # the batch-1 kernel rows
     assert re.search(r'\| [\d.]+x \|', table)
 

@@ -77,6 +77,10 @@ def test_the_streamed_inference_path_equals_the_stored_one(shape, local, monkeyp
     assert torch.equal(volume, before)
     torch.testing.assert_close(streamed, reference_readout(volume.double(), target).float(),
                                rtol=1e-5, atol=1e-5)
+    # The bench's previous GEMM orientation computes the same moments.
+    previous = volume_pool._streamed_readout(volume, target, SPATIAL_SOFTMAX_TEMPERATURE,
+                                             coords_first=False)
+    torch.testing.assert_close(previous, streamed, rtol=1e-5, atol=1e-5)
 
 
 @pytest.mark.parametrize('grad', [False, True])

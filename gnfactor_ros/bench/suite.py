@@ -179,9 +179,10 @@ def bench_policy(settings: BenchSettings) -> list[Row]:
 
 
 def _batch_one_kernel_rows(config: GNFactorConfig, settings: BenchSettings) -> list[Row]:
-    """The three batch-1 inference kernels the cpu forward was slow in, each against its
-    previous form, interleaved: the first conv (torch's heuristic picks its native kernel
-    there), the read-out's exp on a real volume's spread (denormals), FiLM after a cat."""
+    """The batch-1 inference kernels the cpu forward was slow in, each against its previous
+    form, interleaved: the first conv (torch's heuristic picks its native kernel there), the
+    read-out's exp on a real volume's spread (denormals), the read-out's moments GEMM, FiLM
+    after a cat."""
     from gnfactor_ros.model.heads import LanguageFiLM, SPATIAL_SOFTMAX_TEMPERATURE
     from gnfactor_ros.model.unet3d import OneDnnConv3d
     from gnfactor_ros.model.volume_pool import _streamed_readout
@@ -212,6 +213,12 @@ def _batch_one_kernel_rows(config: GNFactorConfig, settings: BenchSettings) -> l
                                        exp_floor=float('-inf')),
              'no exp floor (previous), interleaved', 'exp arguments clamped at -80: no '
              'denormal results'),
+            (f'{config.name} heads read-out moments (batch 1, {c_v + c_pt} x {n}^3)',
+             lambda: _streamed_readout(volume, target, SPATIAL_SOFTMAX_TEMPERATURE),
+             lambda: _streamed_readout(volume, target, SPATIAL_SOFTMAX_TEMPERATURE,
+                                       coords_first=False),
+             'chunk @ [c, 1] (previous), interleaved', 'the moments as [c, 1]^T @ chunk^T: '
+             'the same products into a (4, C) output, a layout BLAS runs faster'),
             (f'{config.name} language FiLM (batch 1, {c_v} + {c_pt} x {n}^3)',
              lambda: film((v, v_pt), tokens, None),
              lambda: film(torch.cat([v, v_pt], dim=1), tokens, None),

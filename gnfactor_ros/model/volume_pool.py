@@ -96,10 +96,17 @@ STREAM_CHUNK = 8192          # voxels per chunk: C x 8192 x 4 B = 8 MB at C = 25
 
 
 def _streamed_readout(volume: torch.Tensor, target_index: torch.Tensor | None,
-                      temperature: float, exp_floor: float = EXP_FLOOR) -> torch.Tensor:
+                      temperature: float, exp_floor: float = EXP_FLOOR,
+                      coords_first: bool = True) -> torch.Tensor:
     """The forward of _VolumeReadout without storing the probabilities (no autograd).
 
     exp_floor: the clamp before exp (EXP_FLOOR; -inf = none, the bench's previous path).
+    coords_first: the moments as [c, 1]^T (4, n) @ chunk^T (n, B C) into a (4, B C) output;
+    False: chunk (B C, n) @ [c, 1] (n, 4) into a contiguous (B C, 4), the bench's previous
+    path. The same products (float32 sums may differ in the last bits: the shipped pair's
+    keyframes on the shipped bags' 102 steps all agree); BLAS runs the second 3.5x slower
+    (0.71 vs 0.19 ms at 64 x 8192, 2.87 vs 0.82 at 256 x 8192, one thread): the output's
+    layout decides it (a transposed view of a (4, B C) output is as fast).
 
     Three ops a chunk (few: on a loaded 2-core machine every parallel op waits for its second
     thread): (u / T - max / T), exp in place, and one GEMM against [c, 1] that accumulates the
@@ -110,14 +117,21 @@ def _streamed_readout(volume: torch.Tensor, target_index: torch.Tensor | None,
     peak = flat.amax(dim=1).float()                                    # (B C,)
     coords = voxel_coordinates((nx, ny, nz), volume.device)            # (N, 3)
     coords_one = torch.cat([coords, torch.ones_like(coords[:, :1])], dim=1)   # (N, 4)
+    coords_one_t = coords_one.t().contiguous()                         # (4, N)
     shift = (peak / temperature).neg_().unsqueeze(1)                   # (B C, 1)
-    moments = torch.zeros((b * c, 4), dtype=torch.float32, device=volume.device)
+    # Written as (4, B C) rows, or (previous) as a contiguous (B C, 4).
+    shape = (4, b * c) if coords_first else (b * c, 4)
+    accumulator = torch.zeros(shape, dtype=torch.float32, device=volume.device)
     for start in range(0, flat.shape[1], STREAM_CHUNK):
+        end = start + STREAM_CHUNK
         # A new (B C, n) tensor: u / T - max / T (out of place, the volume stays as it is).
-        chunk = torch.add(shift, flat[:, start:start + STREAM_CHUNK].float(),
-                          alpha=1.0 / temperature)
-        chunk.clamp_min_(exp_floor)
-        moments.addmm_(chunk.exp_(), coords_one[start:start + STREAM_CHUNK])  # (B C, 4)
+        chunk = torch.add(shift, flat[:, start:end].float(), alpha=1.0 / temperature)
+        chunk.clamp_min_(exp_floor).exp_()
+        if coords_first:
+            accumulator.addmm_(coords_one_t[:, start:end], chunk.t())  # (4, B C)
+        else:
+            accumulator.addmm_(chunk, coords_one[start:end])           # (B C, 4)
+    moments = accumulator.t() if coords_first else accumulator           # (B C, 4)
     expected = (moments[:, :3] / moments[:, 3:]).reshape(b, c, 3)      # (B, C, 3)
     peak = peak.reshape(b, c)
     parts = [peak, expected.reshape(b, 3 * c)]
