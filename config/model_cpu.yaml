@@ -121,6 +121,9 @@ augment:
   # demos/task): +-5 cm / +-15 deg fits 13% of its own training keyframes to the voxel and 15%
   # of held-out ones (under-fit); without it 46% and 16% (over-fit, so more demos, not
   # augmentation). PerAct's +-12.5 cm / +-45 deg measured 29% translation / 0% rotation fit.
+  # At the shipped scale (80 demos/task, 8000 steps, the models/cpu recipe otherwise), +-5 cm /
+  # +-15 deg: 450 episodes PerAct 58.7 -> 38.0%, GNFactor 71.3 -> 41.6%; training-batch
+  # exact-voxel fit 0.50 -> 0.24 and 0.61 -> 0.25 (bench/RESULTS.md, 2026-12-24).
   translation_m: 0.0
   yaw_deg: 0.0
   max_tries: 10
