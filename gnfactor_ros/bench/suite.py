@@ -40,6 +40,13 @@ LOG = logging.getLogger(__name__)
 CAMERA_HZ = 30.0
 
 
+def _interleaved_row(case: str, current, reference, reference_name: str, note: str,
+                     repeats: int) -> Row:
+    """A voxelizer row: current() against reference(), run alternately (same load)."""
+    now, before = measure_interleaved(current, reference, repeats=repeats)
+    return Row('voxelizer', case, now, f'{reference_name}, interleaved', before, note)
+
+
 def bench_voxelizer(settings: BenchSettings) -> list[Row]:
     """Per config (paper 100^3, cpu 40^3): the keyframe pipeline's cloud -> grid stage vs the
     plain reference at each cloud size, and at the largest the CPU's numpy path vs the torch
@@ -67,32 +74,28 @@ def bench_voxelizer(settings: BenchSettings) -> list[Row]:
             verdict = 'keeps up' if rate >= CAMERA_HZ else 'TOO SLOW'
             rows.append(Row('voxelizer', case, fast, 'plain reference', slow,
                             f'{rate:.0f} Hz: {verdict} with a {CAMERA_HZ:.0f} Hz camera'))
+        repeats, threads = 4 * settings.repeats, torch.get_num_threads()
         if cloud_to_grid.voxelizer.backend == 'numpy':
             torch_path = Voxelizer(scene, device=settings.device, backend='torch')
-            numpy_s, torch_s = measure_interleaved(
-                lambda: cloud_to_grid.voxelize(points, colors),
-                lambda: torch_path.voxelize(points, colors), repeats=4 * settings.repeats)
-            rows.append(Row('voxelizer', f'{case}, numpy path', numpy_s,
-                            'torch path (previous), interleaved', torch_s,
-                            f'bit-identical grids; torch {torch.get_num_threads()} threads'))
+            rows.append(_interleaved_row(
+                f'{case}, numpy path', lambda: cloud_to_grid.voxelize(points, colors),
+                lambda: torch_path.voxelize(points, colors), 'torch path (previous)',
+                f'bit-identical grids; torch {threads} threads', repeats))
         # The peer: PerAct's VoxelGrid algorithm (a dense scatter over the whole padded grid),
         # the same grid (test_voxelizer); issue 15's goal is >= 3x it.
         peer = DenseScatterVoxelizer(scene, device=settings.device)
-        ours_s, peer_s = measure_interleaved(
-            lambda: cloud_to_grid.voxelize(points, colors),
-            lambda: peer.voxelize(points, colors), repeats=4 * settings.repeats)
-        rows.append(Row('voxelizer', f'{case}, vs PerAct', ours_s,
-                        "PerAct's algorithm (dense scatter), interleaved", peer_s,
-                        f'same grid; torch {torch.get_num_threads()} threads'))
+        rows.append(_interleaved_row(
+            f'{case}, vs PerAct', lambda: cloud_to_grid.voxelize(points, colors),
+            lambda: peer.voxelize(points, colors), "PerAct's algorithm (dense scatter)",
+            f'same grid; torch {threads} threads', repeats))
         # The voxelizer node's whole step: cloud -> grid message, from the occupied voxels
         # (voxelize_sparse) vs through the dense grid (the previous node), interleaved.
-        sparse_s, dense_s = measure_interleaved(
+        rows.append(_interleaved_row(
+            f'{case}, node: cloud -> grid message',
             lambda: sparse_to_cloud(cloud_to_grid.voxelize_sparse(points, colors), scene, 1),
             lambda: grid_to_cloud(cloud_to_grid.voxelize(points, colors).grid, scene, 1),
-            repeats=4 * settings.repeats)
-        rows.append(Row('voxelizer', f'{case}, node: cloud -> grid message', sparse_s,
-                        'via the dense grid (previous), interleaved', dense_s,
-                        'identical message bytes; only occupied voxels are built'))
+            'via the dense grid (previous)',
+            'identical message bytes; only occupied voxels are built', repeats))
     return rows
 
 
