@@ -236,11 +236,18 @@ def test_two_gloo_processes_match_one_process(tmp_path):
     policy = GNFactorPolicy(config)
     batch = random_batch(config, 4, CPU)
     reference = {}
-    for rank in range(2):
-        shard = torch.tensor(DistributedContext(rank, 2, rank, CPU).shard(range(4)))
-        compute_gradients(policy, {k: v[shard] for k, v in batch.items()})
-        for name, parameter in policy.named_parameters():
-            reference[name] = reference.get(name, 0) + parameter.grad / 2
+    # One thread, as each rank: the oneDNN kernels' sums follow the thread count, and this
+    # tiny BatchNorm'd model turns that float rounding into ~1e-3 relative gradient changes.
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        for rank in range(2):
+            shard = torch.tensor(DistributedContext(rank, 2, rank, CPU).shard(range(4)))
+            compute_gradients(policy, {k: v[shard] for k, v in batch.items()})
+            for name, parameter in policy.named_parameters():
+                reference[name] = reference.get(name, 0) + parameter.grad / 2
+    finally:
+        torch.set_num_threads(threads)
     grads = torch.load(tmp_path / 'grads.pt')
     assert set(grads) == set(reference)
     for name, expected in reference.items():

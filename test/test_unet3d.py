@@ -28,8 +28,8 @@ def test_output_shape_any_resolution(n: int) -> None:
 
 def test_output_shape_paper_resolution() -> None:
     # 100 -> 50 -> 25 -> 13 -> 25: the transposed convs must land exactly on the skips' sizes.
-    encoder = _encoder().eval().to(memory_format=torch.channels_last_3d)
-    grid = torch.randn(1, 10, 100, 100, 100).to(memory_format=torch.channels_last_3d)
+    encoder = _encoder().eval()
+    grid = torch.randn(1, 10, 100, 100, 100)
     with torch.no_grad():
         out = encoder(grid)
     assert out.shape == (1, 128, 100, 100, 100)
@@ -53,16 +53,114 @@ def test_cpu_parameter_count_matches_docstring() -> None:
     assert count_parameters(encoder) == 92_656
 
 
-def test_channels_last_matches_contiguous() -> None:
-    encoder = _encoder().eval()
-    grid = torch.randn(1, 10, 21, 21, 21)
+def _reference_forward(encoder: VoxelEncoder, grid: torch.Tensor) -> torch.Tensor:
+    """The encoder in eval mode written with plain contiguous torch ops (no oneDNN calls, no
+    channels-last, no GEMM conv_out): what the fast layouts must reproduce."""
+    import torch.nn.functional as F
+
+    def finish(block, y):
+        y = F.batch_norm(y, block.norm.running_mean, block.norm.running_var, block.norm.weight,
+                         block.norm.bias, training=False, eps=block.norm.eps)
+        return F.leaky_relu(y, block.act.negative_slope)
+
+    def conv(block, x):
+        return finish(block, F.conv3d(x, block.conv.weight.contiguous(), None,
+                                      block.conv.stride, 1))
+
+    def up(block, x, skip):
+        padding = [s - (2 * n - 1) for s, n in zip(skip.shape[2:], x.shape[2:])]
+        return finish(block, F.conv_transpose3d(x, block.conv.weight.contiguous(), None, 2, 1,
+                                                padding))
+    e = encoder
+    conv0 = conv(e.conv0, grid.contiguous())
+    conv2 = conv(e.conv2, conv(e.conv1, conv0))
+    conv4 = conv(e.conv4, conv(e.conv3, conv2))
+    x = conv(e.conv6, conv(e.conv5, conv4))
+    x = conv4 + up(e.conv7, x, conv4)
+    x = conv2 + up(e.conv9, x, conv2)
+    x = conv0 + up(e.conv11, x, conv0)
+    return F.conv3d(x, e.conv_out.weight.contiguous(), e.conv_out.bias)
+
+
+def _trained_looking(encoder: VoxelEncoder) -> VoxelEncoder:
+    for module in encoder.modules():                 # BatchNorm statistics away from 0 / 1
+        if isinstance(module, torch.nn.BatchNorm3d):
+            module.running_mean.normal_()
+            module.running_var.uniform_(0.5, 2.0)
+    return encoder.eval()
+
+
+@pytest.mark.parametrize('config,batch,n', [('paper', 1, 21), ('cpu', 1, 40), ('cpu', 2, 19)])
+@pytest.mark.parametrize('layout', ['contiguous', 'channels_last'])
+def test_every_input_layout_gives_the_plain_torch_values_contiguous(
+        config: str, batch: int, n: int, layout: str) -> None:
+    # Batch 1 takes the oneDNN convs, transposed convs and the GEMM conv_out on a channels-last
+    # body; batch 2 torch's own kernels on the same body. Both must equal plain NCDHW torch.
+    torch.manual_seed(0)
+    model = load_config(config)
+    encoder = _trained_looking(VoxelEncoder(model.encoder, in_channels=10))
+    grid = (torch.rand(batch, 10, n, n, n) < 0.2) * torch.rand(batch, 10, n, n, n)
+    if layout == 'channels_last':
+        grid = grid.contiguous(memory_format=torch.channels_last_3d)
     with torch.no_grad():
-        reference = encoder(grid)
-        fast = encoder.to(memory_format=torch.channels_last_3d)(
-            grid.to(memory_format=torch.channels_last_3d))
-        mixed = encoder(grid)          # channels_last weights, contiguous input
-    assert torch.allclose(fast, reference, atol=1e-5)
-    assert torch.allclose(mixed, reference, atol=1e-5)
+        out = encoder(grid)
+        reference = _reference_forward(encoder, grid)
+    assert out.is_contiguous()                       # what every consumer of v expects
+    torch.testing.assert_close(out, reference, rtol=1e-4, atol=1e-4)
+
+
+def test_a_loaded_contiguous_state_dict_gives_the_same_volume() -> None:
+    # Checkpoints written before the body went channels-last hold contiguous weights.
+    source = _trained_looking(_encoder(seed=3))
+    state = {k: v.contiguous() for k, v in source.state_dict().items()}
+    loaded = _trained_looking(_encoder(seed=4))
+    loaded.load_state_dict(state)
+    assert loaded.conv0.conv.weight.is_contiguous(memory_format=torch.channels_last_3d)
+    grid = torch.randn(1, 10, 13, 13, 13)
+    with torch.no_grad():
+        torch.testing.assert_close(loaded(grid), source(grid))
+
+
+def test_the_onednn_transposed_conv_equals_torch_at_batch_one() -> None:
+    from gnfactor_ros.model.unet3d import OneDnnConvTranspose3d, _onednn_transposed_conv
+    assert _onednn_transposed_conv() is not None, 'this torch build has no oneDNN deconv'
+    torch.manual_seed(0)
+    fast = OneDnnConvTranspose3d(16, 8, kernel_size=3, stride=2, padding=1, bias=False)
+    plain = torch.nn.ConvTranspose3d(16, 8, kernel_size=3, stride=2, padding=1, bias=False)
+    plain.load_state_dict(fast.state_dict())
+    for size in ([19, 20, 19], [20, 19, 20]):          # output_padding 0 and 1 per axis
+        x = torch.randn(1, 16, 10, 10, 10)
+        with torch.no_grad():
+            torch.testing.assert_close(fast(x, size), plain(x, size), rtol=1e-4, atol=1e-4)
+            channels_last = x.contiguous(memory_format=torch.channels_last_3d)
+            torch.testing.assert_close(fast(channels_last, size), plain(x, size), rtol=1e-4,
+                                       atol=1e-4)
+    # With autograd it is torch's own op (oneDNN's has no backward): gradients flow.
+    x = torch.randn(1, 16, 5, 5, 5, requires_grad=True)
+    fast(x, [10, 10, 10]).square().sum().backward()
+    assert x.grad is not None and fast.weight.grad is not None
+
+
+@pytest.mark.parametrize('layout', ['contiguous', 'channels_last'])
+def test_the_gemm_pointwise_conv_equals_conv3d_with_gradients(layout: str) -> None:
+    from gnfactor_ros.model.unet3d import PointwiseConv3d
+    torch.manual_seed(0)
+    fast = PointwiseConv3d(8, 12)
+    plain = torch.nn.Conv3d(8, 12, kernel_size=1)
+    plain.load_state_dict(fast.state_dict())
+    x = torch.randn(2, 8, 6, 7, 5)
+    if layout == 'channels_last':
+        x = x.contiguous(memory_format=torch.channels_last_3d)
+    x_fast, x_plain = x.clone().requires_grad_(), x.clone().requires_grad_()
+    y_fast, y_plain = fast(x_fast), plain(x_plain)
+    assert y_fast.is_contiguous()
+    torch.testing.assert_close(y_fast, y_plain, rtol=1e-5, atol=1e-5)
+    weights = torch.randn_like(y_plain)
+    (y_fast * weights).sum().backward()
+    (y_plain * weights).sum().backward()
+    torch.testing.assert_close(x_fast.grad, x_plain.grad, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(fast.weight.grad, plain.weight.grad, rtol=1e-4, atol=1e-4)
+    torch.testing.assert_close(fast.bias.grad, plain.bias.grad, rtol=1e-4, atol=1e-4)
 
 
 def test_gradient_reaches_input_layer() -> None:

@@ -21,6 +21,13 @@ conv_out is a plain Conv3d(c0 -> out, encoder.out_kernel_size, with bias) and NO
 activation: v feeds both the trilinear field sampler and the Perceiver, and a final LeakyReLU
 would squash half of every channel for no reason (decided here; the paper does not say).
 
+Memory layout: the blocks run channels-last (NDHWC) inside, whatever layout the input has, and
+v comes out contiguous (NCDHW) as every consumer expects. Why: oneDNN's k3 convs read NDHWC
+directly, while NCDHW makes them reorder to a blocked layout and back (2-core AVX2 VM, batch 1:
+the paper's conv0 at 100^3 173 -> 32 ms, the whole UNet 1066 -> 591 ms; cpu config 19.7 -> 14.9
+ms). A 1x1 conv_out is a GEMM that reads the NDHWC body and writes NCDHW in the same pass: no
+layout conversion of the widest tensor, and at 8 -> 128 x 100^3 it is 2.2x torch's 1x1 kernel.
+
 Parameters at the paper config (channels 8/16/32/64, 10 input channels, 128 out, 1x1 conv_out):
 294,192 = the paper's "0.3M" (the official code's encoder has about 0.58M). A 3x3 conv_out gives
 320,816 but costs 55 GFLOP at 100^3, a quarter of the whole policy forward, for context the
@@ -62,6 +69,57 @@ class OneDnnConv3d(nn.Conv3d):
         return super()._conv_forward(x, weight, bias)
 
 
+def _onednn_transposed_conv():
+    """oneDNN's transposed conv op (registered by torch builds with oneDNN), or None."""
+    try:
+        return torch.ops.mkldnn._convolution_transpose_pointwise.default
+    except (AttributeError, RuntimeError):
+        return None
+
+
+class OneDnnConvTranspose3d(nn.ConvTranspose3d):
+    """nn.ConvTranspose3d that takes oneDNN's kernel for a batch-1 fp32 inference on the CPU.
+
+    Why: the same heuristic as OneDnnConv3d's sends every batch-1 up block of both configs but
+    the paper's last to torch's native kernel (B * C * X * Y <= 20480), which ran 1.9x slower in
+    the channels-last body: the cpu config's 16 -> 8 up block to 40^3 2.70 vs 1.40 ms, the
+    paper's 64 -> 32 to 25^3 4.63 vs 1.86 ms (2-core VM). oneDNN's op has no autograd, so
+    training (which at batch 2 gets oneDNN from the heuristic anyway) keeps the native path.
+    """
+
+    def forward(self, x: torch.Tensor, output_size: list[int] | None = None) -> torch.Tensor:
+        op = _onednn_transposed_conv()
+        needs_grad = torch.is_grad_enabled() and (x.requires_grad or self.weight.requires_grad)
+        if (op is None or needs_grad or self.padding_mode != 'zeros' or self.bias is not None
+                or not onednn_applies(x, self.weight)):
+            return super().forward(x, output_size)
+        output_padding = self._output_padding(x, output_size, list(self.stride),
+                                              list(self.padding), list(self.kernel_size), 3,
+                                              list(self.dilation))
+        return op(x, self.weight, None, list(self.padding), list(output_padding),
+                  list(self.stride), list(self.dilation), self.groups, 'none', [], '')
+
+
+class PointwiseConv3d(nn.Conv3d):
+    """Conv3d(C -> O, kernel 1, with bias) as one GEMM per batch element, output contiguous.
+
+    Same parameters (state_dict-compatible) and same result as nn.Conv3d. (B, C, X, Y, Z) in
+    any memory layout whose spatial dims flatten to a view (contiguous or channels-last) ->
+    (B, O, X, Y, Z) contiguous.
+    """
+
+    def __init__(self, in_channels: int, out_channels: int) -> None:
+        super().__init__(in_channels, out_channels, kernel_size=1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        b, c, *spatial = x.shape
+        weight = self.weight.reshape(self.out_channels, c)              # (O, C)
+        # (B, O, 1) + (O, C) @ (B, C, X Y Z): channels-last x is a transposed view, no copy.
+        out = torch.baddbmm(self.bias.view(1, -1, 1).expand(b, -1, 1),
+                            weight.expand(b, -1, -1), x.flatten(2))      # (B, O, X Y Z)
+        return out.view(b, self.out_channels, *spatial)
+
+
 class ConvBlock3d(nn.Module):
     """Conv3d(k3, pad 1) - BatchNorm3d - LeakyReLU; stride 2 halves each side (ceil)."""
 
@@ -84,8 +142,8 @@ class UpBlock3d(nn.Module):
 
     def __init__(self, in_channels: int, out_channels: int, *, slope: float = 0.02) -> None:
         super().__init__()
-        self.conv = nn.ConvTranspose3d(in_channels, out_channels, kernel_size=3, stride=2,
-                                       padding=1, bias=False)
+        self.conv = OneDnnConvTranspose3d(in_channels, out_channels, kernel_size=3, stride=2,
+                                          padding=1, bias=False)
         self.norm = nn.BatchNorm3d(out_channels)
         self.act = nn.LeakyReLU(slope, inplace=True)
 
@@ -120,13 +178,17 @@ class VoxelEncoder(nn.Module):
         self.conv9 = UpBlock3d(c2, c1, slope=s)
         self.conv11 = UpBlock3d(c1, c0, slope=s)
         k = config.out_kernel_size
-        self.conv_out = nn.Conv3d(c0, config.out_channels, kernel_size=k, padding=k // 2)
+        self.conv_out = (PointwiseConv3d(c0, config.out_channels) if k == 1 else
+                         nn.Conv3d(c0, config.out_channels, kernel_size=k, padding=k // 2))
+        # The body's weights channels-last too, so that oneDNN needs no weight reorder either.
+        for block in (self.conv0, self.conv1, self.conv2, self.conv3, self.conv4, self.conv5,
+                      self.conv6, self.conv7, self.conv9, self.conv11):
+            block.to(memory_format=torch.channels_last_3d)
 
     def forward(self, grid: torch.Tensor) -> torch.Tensor:
         """Encode a voxel grid: (B, C_in, X, Y, Z) -> (B, out_channels, X, Y, Z).
 
-        Works with contiguous and channels_last_3d inputs and weights alike (convert the module
-        with `.to(memory_format=torch.channels_last_3d)` for the faster CPU path).
+        Any input layout; the body runs channels-last, v is contiguous (module docstring).
         """
         return self.from_conv0(self.conv0_features(grid))     # (B, out, X, Y, Z)
 
@@ -142,7 +204,7 @@ class VoxelEncoder(nn.Module):
         if grid.shape[1] != self.in_channels:
             raise ValueError(f'VoxelEncoder input has {grid.shape[1]} channels '
                              f'(shape {tuple(grid.shape)}); expected {self.in_channels}')
-        return self.conv0(grid)                                # (B, c0, X, Y, Z)
+        return self.conv0(grid.contiguous(memory_format=torch.channels_last_3d))  # (B, c0, ...)
 
     def from_conv0(self, conv0: torch.Tensor) -> torch.Tensor:
         """The rest of the UNet from conv0 (B, c0, X, Y, Z) -> (B, out_channels, X, Y, Z)."""
@@ -152,7 +214,7 @@ class VoxelEncoder(nn.Module):
         x = conv4 + self.conv7(x, conv4.shape[2:])             # (B, c2, X/4, Y/4, Z/4)
         x = conv2 + self.conv9(x, conv2.shape[2:])             # (B, c1, X/2, Y/2, Z/2)
         x = conv0 + self.conv11(x, conv0.shape[2:])            # (B, c0, X, Y, Z)
-        return self.conv_out(x)                                # (B, out, X, Y, Z)
+        return self.conv_out(x).contiguous()                   # (B, out, X, Y, Z) NCDHW
 
 
 def count_parameters(module: nn.Module) -> int:
