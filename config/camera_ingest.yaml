@@ -11,4 +11,4 @@ camera_ingest:
     min_depth_m: 0.01
     max_depth_m: 10.0
     calibration_file: ''        # '' = the latched /calibration topic; a real cell: a YAML file
-    process_period_s: 0.01
+    process_period_s: 0.5

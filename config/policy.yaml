@@ -15,5 +15,5 @@ policy:
                                 # faster (cpu forward 0.18 vs 0.61 s at 2 on a loaded 2-core VM)
     language_model: ''          # '' = the backend's default (MiniLM for cpu, CLIP for paper)
     seed: 0
-    process_period_s: 0.01
+    process_period_s: 0.5
     accept_unknown_instructions: false   # a checkpoint lists its training instructions

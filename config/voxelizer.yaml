@@ -3,4 +3,4 @@ voxelizer:
   ros__parameters:
     model_config: cpu           # cpu | paper | a model YAML path: the policy's, same bounds
     device: cpu
-    process_period_s: 0.01
+    process_period_s: 0.5

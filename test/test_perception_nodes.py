@@ -56,9 +56,11 @@ def test_bag_frame_to_keyframe_with_bad_messages_in_between(tmp_path, dds_domain
     bag = _first_messages()
     missing = tmp_path / 'missing.pt'
     refused = start_node('policy', domain, tmp_path / 'refused', checkpoint=str(missing))
-    nodes = (start_node('camera_ingest', domain, tmp_path),
-             start_node('voxelizer', domain, tmp_path),
-             start_node('policy', domain, tmp_path, torch_threads=1))
+    # A 600 s backstop never fires here: every point cloud, grid, keyframe and rejection of
+    # this test comes from the nodes processing on input (SuiteNode.process_on_input).
+    nodes = (start_node('camera_ingest', domain, tmp_path, process_period_s=600.0),
+             start_node('voxelizer', domain, tmp_path, process_period_s=600.0),
+             start_node('policy', domain, tmp_path, torch_threads=1, process_period_s=600.0))
     probe = Probe()
     try:
         keyframes = probe.subscribe(protocol.KEYFRAME, messages.JOINT_STATE, qos.STATE)

@@ -43,6 +43,8 @@ class CameraIngestNode(SuiteNode):
                 f'the latched calibration on {topics.CALIBRATION} or a calibration_file',
                 latched=True)
         self.waiting = InputWatch(expected, self.now_ns() * 1e-9)
+        self._kick = self.process_on_input(self._process, where='sync',
+                                           backstop_period_s=cfg.process_period_s)
         self.raw_subscription(topics.color_topic(camera), messages.IMAGE, qos.SENSOR,
                               self._arrived('colour', lambda m: self.ingest.on_color(
                                   m, self.now_ns())))
@@ -53,19 +55,19 @@ class CameraIngestNode(SuiteNode):
                               self._arrived('info', self.ingest.on_camera_info))
         self.raw_subscription(topics.CALIBRATION, messages.STRING, qos.LATCHED,
                               self._arrived('calibration', self.ingest.on_calibration))
-        self.create_timer(cfg.process_period_s,
-                          lambda: self.guarded(self._process, where='sync'))
         self.create_timer(1.0, lambda: self.say_waiting(self.waiting, self.now_ns() * 1e-9))
         source = cfg.calibration_file or topics.CALIBRATION
         self.get_logger().info(f'camera {camera!r} -> {POINTS}, calibration from {source}')
 
     def _arrived(self, key: str, callback: Callable[[object], None]) -> Callable[[object], None]:
         """`callback`, after noting that input `key` arrived (even if it is then rejected:
-        it is not missing, it is wrong, and that is said by its rejection)."""
+        it is not missing, it is wrong, and that is said by its rejection); then the frame
+        pairing runs (process_on_input)."""
         def on_message(msg: object) -> None:
             if key in self.waiting.expected:
                 self.waiting.seen(key, self.now_ns() * 1e-9)
             callback(msg)
+            self._kick()
         return on_message
 
     def _process(self) -> None:

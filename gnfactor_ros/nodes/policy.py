@@ -37,17 +37,21 @@ class PolicyNode(SuiteNode):
                                         qos.STATE)
         self._markers = self.raw_publisher(protocol.QMAP_MARKERS, MARKER_ARRAY, qos.STATE)
         runner = self.runner
-        self.raw_subscription(protocol.VOXEL_SCENE, messages.STRING, qos.LATCHED,
-                              runner.on_scene)
-        self.raw_subscription(protocol.VOXEL_GRID, POINT_CLOUD2, qos.SENSOR, runner.on_grid)
-        self.raw_subscription(topics.GRIPPER_STATES, messages.JOINT_STATE, qos.STATE,
-                              runner.on_gripper)
-        self.raw_subscription(topics.INSTRUCTION, messages.STRING, qos.LATCHED,
-                              runner.on_instruction)
-        self.raw_subscription(protocol.STEP_REQUEST, messages.STRING, qos.LATCHED,
-                              runner.on_step_request)
-        self.create_timer(self.config.process_period_s,
-                          lambda: self.guarded(self._process, where=protocol.VOXEL_GRID))
+        kick = self.process_on_input(self._process, where=protocol.VOXEL_GRID,
+                                     backstop_period_s=self.config.process_period_s)
+
+        def then_process(callback):
+            def on_message(msg: object) -> None:
+                callback(msg)
+                kick()
+            return on_message
+        for topic, msgtype, profile, callback in (
+                (protocol.VOXEL_SCENE, messages.STRING, qos.LATCHED, runner.on_scene),
+                (protocol.VOXEL_GRID, POINT_CLOUD2, qos.SENSOR, runner.on_grid),
+                (topics.GRIPPER_STATES, messages.JOINT_STATE, qos.STATE, runner.on_gripper),
+                (topics.INSTRUCTION, messages.STRING, qos.LATCHED, runner.on_instruction),
+                (protocol.STEP_REQUEST, messages.STRING, qos.LATCHED, runner.on_step_request)):
+            self.raw_subscription(topic, msgtype, profile, then_process(callback))
         self.get_logger().info(f'policy ready: trigger {self.config.trigger}, device '
                                f'{runner.device}, language {runner.language.model_name}')
 

@@ -30,9 +30,13 @@ class VoxelizerNode(SuiteNode):
         # Latched before the first grid: a policy that starts later still gets it.
         self._scene = self.raw_publisher(VOXEL_SCENE, messages.STRING, qos.LATCHED)
         self._scene(self.stage.scene_msg())
-        self.raw_subscription(POINTS, POINT_CLOUD2, qos.SENSOR, self.stage.on_cloud)
-        self.create_timer(self.config.process_period_s,
-                          lambda: self.guarded(self._process, where=POINTS))
+        kick = self.process_on_input(self._process, where=POINTS,
+                                     backstop_period_s=self.config.process_period_s)
+
+        def on_cloud(msg: object) -> None:
+            self.stage.on_cloud(msg)
+            kick()
+        self.raw_subscription(POINTS, POINT_CLOUD2, qos.SENSOR, on_cloud)
         scene = self.stage.scene
         self.get_logger().info(f'{POINTS} -> {VOXEL_GRID}: {scene.voxel_size}^3 voxels over '
                                f'{scene.bounds_min}..{scene.bounds_max} ({scene.channel_order})')

@@ -181,6 +181,23 @@ class SuiteNode(Node):
             self.create_subscription(message_class(msgtype), EMERGENCY_STOP, on_raw, profile,
                                      raw=True)
 
+    def process_on_input(self, process: Callable[[], None], *, where: str,
+                         backstop_period_s: float) -> Callable[[], None]:
+        """Run `process()` (guarded) right after the inputs that may give it work, and every
+        backstop_period_s anyway; returns the `kick()` those inputs' callbacks call.
+
+        Why not a fast timer: a 10 ms processing timer cost an idle node 11-12% of a core
+        (rclpy rebuilds its wait set on each wake), so camera_ingest and the voxelizer idling
+        beside the policy slowed its 2-thread forward by 15-30 ms on a 2-core machine; with a
+        1 s timer they idled at 1%. kick() triggers a guard condition: the executor runs
+        `process` after the subscription callbacks ready in the same wait, as the timer did.
+        """
+        def run() -> None:
+            self.guarded(process, where=where)
+        guard = self.create_guard_condition(run)
+        self.create_timer(backstop_period_s, run)
+        return guard.trigger
+
     def guarded(self, callback: Callable[..., None], *args: object, where: str = '') -> None:
         """Run a callback; rejections are counted, anything else is logged and counted."""
         try:

@@ -63,7 +63,8 @@ class CameraIngestConfig:
     min_depth_m: float = param('closer depth readings are dropped (no return / noise)')
     max_depth_m: float = param('farther depth readings are dropped')
     calibration_file: str = param("calibration YAML of a real cell ('' = the /calibration topic)")
-    process_period_s: float = param('how often the latest synchronized frame is processed')
+    process_period_s: float = param('backstop: frames are paired on each input and at least '
+                                    'this often')
 
     def __post_init__(self) -> None:
         if not self.camera or '/' in self.camera:

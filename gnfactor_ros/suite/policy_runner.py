@@ -79,7 +79,8 @@ class PolicyConfig:
     torch_threads: int = param('torch intra-op threads (0 = torch default)')
     language_model: str = param("language encoder model folder or hub id ('' = default)")
     seed: int = param('torch seed of the untrained weights')
-    process_period_s: float = param('how often pending grids / requests are looked at')
+    process_period_s: float = param('backstop: pending grids / requests are looked at on '
+                                    'each input and at least this often')
     accept_unknown_instructions: bool = param('act on instructions the checkpoint was not '
                                               'trained on (else rejected: unknown_instruction)')
 

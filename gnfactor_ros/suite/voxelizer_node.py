@@ -29,7 +29,8 @@ from gnfactor_ros.core.rejection import Rejected
 class VoxelizerConfig:
     model_config: str = param("model config with the scene bounds: 'cpu', 'paper' or a path")
     device: str = param("torch device of the voxelizer: 'cpu' or 'cuda'")
-    process_period_s: float = param('how often the latest cloud is voxelized')
+    process_period_s: float = param('backstop: the latest cloud is voxelized on arrival and '
+                                    'at least this often')
 
     def __post_init__(self) -> None:
         if self.device.split(':')[0] not in ('cpu', 'cuda'):
