@@ -11,6 +11,8 @@ in-process reference calls the nodes' pure stages (CameraIngest, VoxelizerStage,
 on the same messages, without serialization, transport or the nodes' 10 ms processing timers.
 Executor planning: a keyframe to the linear_motion_executor (with the xarm7_sim stand-in
 publishing joint states) until its 'executing' status, next to LinearMotionPlanner.plan.
+Idle CPU: the three perception nodes started and sent no frames, their CPU time per second,
+at their defaults next to the 10 ms polling they did before they processed on input.
 """
 
 from __future__ import annotations
@@ -191,6 +193,51 @@ def through_dds(inputs: BagInputs, config: str, language_model: str, *, domain_i
             node.stop()
 
 
+def _cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a running process (Linux /proc)."""
+    with open(f'/proc/{pid}/stat') as stat:
+        fields = stat.read().rpartition(')')[2].split()     # after the command's (name)
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def idle_cpu(config: str, *, backstop_period_s: float | None, windows: int, domain_id: int,
+             log_dir: Path) -> list[float]:
+    """CPU seconds per wall second of camera_ingest + voxelizer + policy, started and left
+    without camera frames, summed over the three, one sample per 1 s window.
+
+    backstop_period_s: the nodes' process_period_s (None = their default); 0.01 is how often
+    they polled before they processed on input (SuiteNode.process_on_input).
+    """
+    extra = {} if backstop_period_s is None else {'process_period_s': backstop_period_s}
+    env = ros_environment(domain_id, log_dir)
+    nodes = [NodeProcess('camera_ingest', node_command('camera_ingest', params=extra), env),
+             NodeProcess('voxelizer', node_command('voxelizer', params={
+                 'model_config': config, **extra}), env),
+             NodeProcess('policy', node_command('policy', params={
+                 **_policy_params(config, ''), **extra}), env)]
+    os.environ['ROS_DOMAIN_ID'], os.environ['ROS_LOG_DIR'] = str(domain_id), str(log_dir)
+    probe = Probe('suite_bench_idle')
+    try:
+        diagnostics = probe.subscribe(protocol.DIAGNOSTICS, DIAGNOSTIC_ARRAY, qos.STATE)
+        _wait(lambda: {s.name for _, m in list(diagnostics) for s in m.status} >=
+              {f'gnfactor_ros: {n.label}' for n in nodes}, 120.0, 'all nodes ready', nodes)
+        probe.close()                     # the probe's own executor out of the measurement
+        time.sleep(2.0)                   # start-up work (model warm-up, discovery) settles
+        samples = []
+        before = sum(_cpu_seconds(n.process.pid) for n in nodes)
+        for _ in range(windows):
+            start = time.monotonic()
+            time.sleep(1.0)
+            after = sum(_cpu_seconds(n.process.pid) for n in nodes)
+            samples.append((after - before) / (time.monotonic() - start))
+            before = after
+        return samples
+    finally:
+        probe.close()
+        for node in nodes:
+            node.stop()
+
+
 def _arrival(store: list, topic: str, stamp: int) -> float | None:
     for received, msg in list(store):
         got = (protocol.KeyframeCommand.from_msg(msg).source_stamp_ns
@@ -314,6 +361,18 @@ def bench_node_suite(configs: tuple[str, ...], *, frames: int, quick: bool,
                                 note=f'p95 {dds.p95_s * 1e3:.1f} ms vs {ref.p95_s * 1e3:.1f} '
                                      f'ms; ratio = overhead of the node hop',
                                 ratio_override=dds.median_s / ref.median_s))
+        if 'cpu' in configs:
+            windows = 2 if quick else 10
+            default, polling = (timing_of(idle_cpu(
+                'cpu', backstop_period_s=period, windows=windows,
+                domain_id=domain_id + len(configs) + offset, log_dir=Path(scratch) / 'ros'))
+                for offset, period in ((1, None), (2, 0.01)))
+            rows.append(Row('suite', 'idle camera_ingest + voxelizer + policy, CPU ms per s',
+                            default, 'the same polling every 10 ms (previous)', polling,
+                            note=f'{default.median_s * 1e3 / 10:.1f}% vs '
+                                 f'{polling.median_s * 1e3 / 10:.1f}% of one core, medians '
+                                 f'of {windows} 1 s windows; no frames sent; ratio = saving',
+                            ratio_override=polling.median_s / max(default.median_s, 1e-9)))
         if include_executor:
             moves = 2 if quick else frames
             times, endings = executor_through_dds(moves, domain_id=domain_id + len(configs),
