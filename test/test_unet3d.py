@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from gnfactor_ros.model.config import EncoderConfig, load_config
-from gnfactor_ros.model.unet3d import count_parameters, VoxelEncoder
+from gnfactor_ros.model.unet3d import count_parameters, plain_forward, VoxelEncoder
 
 PAPER_PARAMS = 0.3e6
 # The paper says "0.3M"; ours is 294,192 (1x1 output conv). 10 % allows for that rounding and
@@ -53,35 +53,6 @@ def test_cpu_parameter_count_matches_docstring() -> None:
     assert count_parameters(encoder) == 92_656
 
 
-def _reference_forward(encoder: VoxelEncoder, grid: torch.Tensor) -> torch.Tensor:
-    """The encoder in eval mode written with plain contiguous torch ops (no oneDNN calls, no
-    channels-last, no GEMM conv_out): what the fast layouts must reproduce."""
-    import torch.nn.functional as F
-
-    def finish(block, y):
-        y = F.batch_norm(y, block.norm.running_mean, block.norm.running_var, block.norm.weight,
-                         block.norm.bias, training=False, eps=block.norm.eps)
-        return F.leaky_relu(y, block.act.negative_slope)
-
-    def conv(block, x):
-        return finish(block, F.conv3d(x, block.conv.weight.contiguous(), None,
-                                      block.conv.stride, 1))
-
-    def up(block, x, skip):
-        padding = [s - (2 * n - 1) for s, n in zip(skip.shape[2:], x.shape[2:])]
-        return finish(block, F.conv_transpose3d(x, block.conv.weight.contiguous(), None, 2, 1,
-                                                padding))
-    e = encoder
-    conv0 = conv(e.conv0, grid.contiguous())
-    conv2 = conv(e.conv2, conv(e.conv1, conv0))
-    conv4 = conv(e.conv4, conv(e.conv3, conv2))
-    x = conv(e.conv6, conv(e.conv5, conv4))
-    x = conv4 + up(e.conv7, x, conv4)
-    x = conv2 + up(e.conv9, x, conv2)
-    x = conv0 + up(e.conv11, x, conv0)
-    return F.conv3d(x, e.conv_out.weight.contiguous(), e.conv_out.bias)
-
-
 def _trained_looking(encoder: VoxelEncoder) -> VoxelEncoder:
     for module in encoder.modules():                 # BatchNorm statistics away from 0 / 1
         if isinstance(module, torch.nn.BatchNorm3d):
@@ -95,7 +66,8 @@ def _trained_looking(encoder: VoxelEncoder) -> VoxelEncoder:
 def test_every_input_layout_gives_the_plain_torch_values_contiguous(
         config: str, batch: int, n: int, layout: str) -> None:
     # Batch 1 takes the oneDNN convs, transposed convs and the GEMM conv_out on a channels-last
-    # body; batch 2 torch's own kernels on the same body. Both must equal plain NCDHW torch.
+    # body; batch 2 torch's own kernels on the same body. Both must equal plain NCDHW torch
+    # (plain_forward, the bench's reference).
     torch.manual_seed(0)
     model = load_config(config)
     encoder = _trained_looking(VoxelEncoder(model.encoder, in_channels=10))
@@ -104,7 +76,7 @@ def test_every_input_layout_gives_the_plain_torch_values_contiguous(
         grid = grid.contiguous(memory_format=torch.channels_last_3d)
     with torch.no_grad():
         out = encoder(grid)
-        reference = _reference_forward(encoder, grid)
+        reference = plain_forward(encoder, grid)
     assert out.is_contiguous()                       # what every consumer of v expects
     torch.testing.assert_close(out, reference, rtol=1e-4, atol=1e-4)
 
@@ -202,7 +174,12 @@ def test_a_3x3_output_conv_is_reachable_by_config() -> None:
     config = dataclasses.replace(load_config('paper').encoder, out_kernel_size=3)
     encoder = VoxelEncoder(config, in_channels=10)
     assert count_parameters(encoder) == 294_192 + 26 * 8 * 128
-    assert encoder(torch.randn(1, 10, 9, 8, 7)).shape == (1, 128, 9, 8, 7)
+    grid = torch.randn(1, 10, 9, 8, 7)
+    out = encoder(grid)
+    assert out.shape == (1, 128, 9, 8, 7) and out.is_contiguous()
+    with torch.no_grad():
+        torch.testing.assert_close(encoder.eval()(grid), plain_forward(encoder, grid),
+                                   rtol=1e-4, atol=1e-4)
 
 
 @pytest.mark.parametrize('stride', [1, 2])

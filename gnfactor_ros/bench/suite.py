@@ -183,11 +183,12 @@ def bench_policy(settings: BenchSettings) -> list[Row]:
 
 def _batch_one_kernel_rows(config: GNFactorConfig, settings: BenchSettings) -> list[Row]:
     """The batch-1 inference kernels the cpu forward was slow in, each against its previous
-    form, interleaved: the first conv (torch's heuristic picks its native kernel there), the
+    form, interleaved: the voxel encoder's layout, the first conv (torch's heuristic picks its
+    native kernel there), the
     read-out's exp on a real volume's spread (denormals), the read-out's moments GEMM, FiLM
     after a cat."""
     from gnfactor_ros.model.heads import LanguageFiLM, SPATIAL_SOFTMAX_TEMPERATURE
-    from gnfactor_ros.model.unet3d import OneDnnConv3d
+    from gnfactor_ros.model.unet3d import OneDnnConv3d, plain_forward, VoxelEncoder
     from gnfactor_ros.model.volume_pool import _streamed_readout
     n, device = config.scene.voxel_size, settings.device
     repeats = settings.slow_repeats if config.name == 'paper' else settings.repeats
@@ -198,6 +199,8 @@ def _batch_one_kernel_rows(config: GNFactorConfig, settings: BenchSettings) -> l
     plain.load_state_dict(fast.state_dict())
     grid = torch.rand(1, c_in, n, n, n, device=device)
     c_v, c_pt = config.encoder.out_channels, config.perceiver.out_channels
+    encoder = VoxelEncoder(config.encoder, in_channels=c_in).to(device).eval()
+    sparse_grid = grid * (grid < 0.05)                   # a scene's few occupied voxels
     # A trained volume's spread: (u - max) / T reaches -1000 and below at T = 0.01.
     volume = torch.randn(1, c_v + c_pt, n, n, n, device=device) * 3.0
     target = torch.randint(0, n, (1, 3), device=device)
@@ -207,6 +210,10 @@ def _batch_one_kernel_rows(config: GNFactorConfig, settings: BenchSettings) -> l
     v, v_pt = volume[:, :c_v].contiguous(), volume[:, c_v:].contiguous()
     with torch.no_grad():
         cases = [
+            (f'{config.name} voxel encoder (batch 1, {c_in} -> {c_v}, {n}^3)',
+             lambda: encoder(sparse_grid), lambda: plain_forward(encoder, sparse_grid),
+             'NCDHW body (previous), interleaved', 'channels-last body: oneDNN convs and '
+             'transposed convs read NDHWC, a GEMM conv_out writes v NCDHW'),
             (f'{config.name} first conv (batch 1, {c_in} -> {c0}, {n}^3)',
              lambda: fast(grid), lambda: plain(grid), 'nn.Conv3d (previous), interleaved',
              "oneDNN called directly; torch's heuristic picks its native kernel at batch 1"),

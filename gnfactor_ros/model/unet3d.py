@@ -37,6 +37,7 @@ skip-connected 3x3 blocks already provide. CPU config (8/16/16/32 -> 32, 1x1): 9
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from gnfactor_ros.model.config import EncoderConfig
@@ -215,6 +216,41 @@ class VoxelEncoder(nn.Module):
         x = conv2 + self.conv9(x, conv2.shape[2:])             # (B, c1, X/2, Y/2, Z/2)
         x = conv0 + self.conv11(x, conv0.shape[2:])            # (B, c0, X, Y, Z)
         return self.conv_out(x).contiguous()                   # (B, out, X, Y, Z) NCDHW
+
+
+def plain_forward(encoder: VoxelEncoder, grid: torch.Tensor) -> torch.Tensor:
+    """The encoder in eval mode as it ran before its body went channels-last: NCDHW tensors
+    and weights, the k3 convs through oneDNN as OneDnnConv3d calls them, torch's transposed
+    conv, a Conv3d conv_out. The benchmark's reference and the tests' oracle.
+    (B, C, X, Y, Z) -> v (B, out, X, Y, Z)."""
+    if encoder.training:
+        raise ValueError('plain_forward is the eval-mode reference (BatchNorm running stats)')
+
+    def finish(block: nn.Module, y: torch.Tensor) -> torch.Tensor:
+        y = F.batch_norm(y, block.norm.running_mean, block.norm.running_var, block.norm.weight,
+                         block.norm.bias, training=False, eps=block.norm.eps)
+        return F.leaky_relu(y, block.act.negative_slope)
+
+    def conv(block: ConvBlock3d, x: torch.Tensor) -> torch.Tensor:
+        weight, stride = block.conv.weight.contiguous(), block.conv.stride
+        y = (torch.mkldnn_convolution(x, weight, None, (1, 1, 1), stride, (1, 1, 1), 1)
+             if onednn_applies(x, weight) else F.conv3d(x, weight, None, stride, 1))
+        return finish(block, y)
+
+    def up(block: UpBlock3d, x: torch.Tensor, skip: torch.Tensor) -> torch.Tensor:
+        padding = [s - (2 * n - 1) for s, n in zip(skip.shape[2:], x.shape[2:])]
+        return finish(block, F.conv_transpose3d(x, block.conv.weight.contiguous(), None, 2, 1,
+                                                padding))
+    e = encoder
+    conv0 = conv(e.conv0, grid.contiguous())
+    conv2 = conv(e.conv2, conv(e.conv1, conv0))
+    conv4 = conv(e.conv4, conv(e.conv3, conv2))
+    x = conv(e.conv6, conv(e.conv5, conv4))
+    x = conv4 + up(e.conv7, x, conv4)
+    x = conv2 + up(e.conv9, x, conv2)
+    x = conv0 + up(e.conv11, x, conv0)
+    k = e.conv_out.kernel_size[0]
+    return F.conv3d(x, e.conv_out.weight.contiguous(), e.conv_out.bias, padding=k // 2)
 
 
 def count_parameters(module: nn.Module) -> int:
