@@ -113,6 +113,22 @@ def test_the_onednn_transposed_conv_equals_torch_at_batch_one() -> None:
     assert x.grad is not None and fast.weight.grad is not None
 
 
+def _assert_same_values_and_gradients(fast: torch.nn.Module, plain: torch.nn.Module,
+                                      x: torch.Tensor, *, tolerance: float,
+                                      weight_tolerance: float) -> torch.Tensor:
+    """fast(x) == plain(x), and so are the input and weight gradients; returns fast(x)."""
+    x_fast, x_plain = x.clone().requires_grad_(), x.clone().requires_grad_()
+    y_fast, y_plain = fast(x_fast), plain(x_plain)
+    torch.testing.assert_close(y_fast, y_plain, rtol=tolerance, atol=tolerance)
+    weights = torch.randn_like(y_plain)
+    (y_fast * weights).sum().backward()
+    (y_plain * weights).sum().backward()
+    torch.testing.assert_close(x_fast.grad, x_plain.grad, rtol=tolerance, atol=tolerance)
+    torch.testing.assert_close(fast.weight.grad, plain.weight.grad, rtol=1e-4,
+                               atol=weight_tolerance)
+    return y_fast
+
+
 @pytest.mark.parametrize('layout', ['contiguous', 'channels_last'])
 def test_the_gemm_pointwise_conv_equals_conv3d_with_gradients(layout: str) -> None:
     from gnfactor_ros.model.unet3d import PointwiseConv3d
@@ -123,15 +139,9 @@ def test_the_gemm_pointwise_conv_equals_conv3d_with_gradients(layout: str) -> No
     x = torch.randn(2, 8, 6, 7, 5)
     if layout == 'channels_last':
         x = x.contiguous(memory_format=torch.channels_last_3d)
-    x_fast, x_plain = x.clone().requires_grad_(), x.clone().requires_grad_()
-    y_fast, y_plain = fast(x_fast), plain(x_plain)
+    y_fast = _assert_same_values_and_gradients(fast, plain, x, tolerance=1e-5,
+                                               weight_tolerance=1e-4)
     assert y_fast.is_contiguous()
-    torch.testing.assert_close(y_fast, y_plain, rtol=1e-5, atol=1e-5)
-    weights = torch.randn_like(y_plain)
-    (y_fast * weights).sum().backward()
-    (y_plain * weights).sum().backward()
-    torch.testing.assert_close(x_fast.grad, x_plain.grad, rtol=1e-5, atol=1e-5)
-    torch.testing.assert_close(fast.weight.grad, plain.weight.grad, rtol=1e-4, atol=1e-4)
     torch.testing.assert_close(fast.bias.grad, plain.bias.grad, rtol=1e-4, atol=1e-4)
 
 
@@ -192,13 +202,6 @@ def test_the_onednn_conv_equals_torch_conv3d_at_batch_one(stride: int) -> None:
     plain = torch.nn.Conv3d(10, 8, kernel_size=3, stride=stride, padding=1, bias=False)
     plain.load_state_dict(fast.state_dict())
     x = torch.randn(1, 10, 9, 10, 11)
-    x_fast, x_plain = x.clone().requires_grad_(), x.clone().requires_grad_()
-    y_fast, y_plain = fast(x_fast), plain(x_plain)
-    torch.testing.assert_close(y_fast, y_plain, rtol=1e-4, atol=1e-4)
-    weights = torch.randn_like(y_plain)
-    (y_fast * weights).sum().backward()
-    (y_plain * weights).sum().backward()
-    torch.testing.assert_close(x_fast.grad, x_plain.grad, rtol=1e-4, atol=1e-4)
-    torch.testing.assert_close(fast.weight.grad, plain.weight.grad, rtol=1e-4, atol=1e-3)
+    _assert_same_values_and_gradients(fast, plain, x, tolerance=1e-4, weight_tolerance=1e-3)
     with torch.autocast('cpu', dtype=torch.bfloat16), torch.no_grad():
         assert fast(x).dtype == plain(x).dtype == torch.bfloat16
