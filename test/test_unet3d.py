@@ -205,3 +205,16 @@ def test_the_onednn_conv_equals_torch_conv3d_at_batch_one(stride: int) -> None:
     _assert_same_values_and_gradients(fast, plain, x, tolerance=1e-4, weight_tolerance=1e-3)
     with torch.autocast('cpu', dtype=torch.bfloat16), torch.no_grad():
         assert fast(x).dtype == plain(x).dtype == torch.bfloat16
+
+
+def test_the_direct_onednn_calls_step_aside_under_torch_compile() -> None:
+    # torch.compile's tracer has no fake-tensor kernel for torch.mkldnn_convolution: under
+    # compilation the oneDNN-calling modules take torch's own ops (same values).
+    from gnfactor_ros.model.unet3d import onednn_applies, OneDnnConv3d
+    torch.manual_seed(0)
+    conv = OneDnnConv3d(4, 8, kernel_size=3, padding=1, bias=False).eval()
+    x = torch.randn(1, 4, 6, 6, 6)
+    assert onednn_applies(x, conv.weight)                  # eager: the direct call
+    with torch.no_grad():
+        compiled = torch.compile(conv, backend='eager')    # dynamo's tracing, no codegen
+        torch.testing.assert_close(compiled(x), conv(x), rtol=1e-5, atol=1e-5)

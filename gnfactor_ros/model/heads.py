@@ -64,7 +64,7 @@ class OneChannelConv3d(nn.Conv3d):
         b, c, nx, ny, nz = x.shape
         taps = self.weight.reshape(c, 27).t()                        # (27, C), (dx, dy, dz) order
         needs_grad = torch.is_grad_enabled() and (x.requires_grad or self.weight.requires_grad)
-        if not needs_grad and x.is_contiguous() and onednn_applies(x, self.weight):
+        if onednn_applies(x, self.weight) and not needs_grad and x.is_contiguous():
             # Inference: the same GEMM as oneDNN's 1x1 conv to 27 channels, which ran 1.55x
             # MKL's bmm here (3.3 vs 5.1 ms at 64 x 40^3, 2-core AVX2 VM: MKL's skinny-GEMM
             # path on this AMD CPU is slow).

@@ -45,7 +45,10 @@ from gnfactor_ros.model.config import EncoderConfig
 
 def onednn_applies(x: torch.Tensor, weight: torch.Tensor) -> bool:
     """True when a k3 conv of x may go to oneDNN directly: fp32 on a CPU with oneDNN, no
-    autocast (under autocast F.conv3d is the op that gets cast to bf16)."""
+    autocast (under autocast F.conv3d is the op that gets cast to bf16), not under
+    torch.compile (its tracer has no fake-tensor kernel for the direct oneDNN calls)."""
+    if torch.compiler.is_compiling():
+        return False
     return (x.device.type == 'cpu' and x.dtype == torch.float32 and weight.dtype == torch.float32
             and torch.backends.mkldnn.is_available() and torch.backends.mkldnn.enabled
             and not torch.is_autocast_enabled('cpu'))
