@@ -57,6 +57,7 @@ def test_bench_quick_runs_every_group(tmp_path, capsys):
     assert 'plain reference' in table and 'einsum attention' in table
     assert 'via the dense grid (previous), interleaved' in table     # the voxelizer node row
     assert "PerAct's algorithm (dense scatter), interleaved" in table  # the peer
+    assert 'detailed checks only (previous), interleaved' in table   # the policy input check
     assert 'autograd through 27 slices (previous)' in table          # the Q_trans head row
     assert 'max + spatial softmax + gather as autograd ops (previous)' in table  # read-out
     assert 'cpu bf16 (batch 1, no grad)' in table and 'of the bf16 matmul' in table

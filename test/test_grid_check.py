@@ -15,6 +15,7 @@ from gnfactor_ros.core.scene import SceneConfig
 from gnfactor_ros.core.synthetic_scene import render_tabletop
 from gnfactor_ros.core.voxelizer import Voxelizer
 from gnfactor_ros.data import clouds
+from gnfactor_ros.core import grid_check
 from gnfactor_ros.core.grid_check import channel_names, check_grid
 from gnfactor_ros.core.rejection import Rejected
 
@@ -137,3 +138,36 @@ def test_a_good_grid_message_still_decodes_bit_for_bit(grid):
     decoded = clouds.cloud_to_grid(clouds.grid_to_cloud(grid, SCENE, 1), SCENE)
     assert torch.equal(decoded, grid)
     check_grid(decoded, SCENE)
+
+
+# One edit per case: a value (NaN, inf, odd occupancy, a feature, a far point, a zero, a signed
+# zero) written to one channel of an occupied or an empty voxel.
+_FAULT_VALUES = (float('nan'), float('inf'), -float('inf'), 0.5, 2.0, -1.0, 0.3, 1e6, 0.0, -0.0)
+
+
+@pytest.mark.parametrize('order', ['peract', 'gnfactor'])
+def test_the_short_proof_accepts_exactly_the_grids_the_detailed_checks_pass(order):
+    scene = dataclasses.replace(SCENE, channel_order=order)
+    grid = _voxelized(scene)
+    sound = grid_check._plainly_sound(grid, scene.voxel_size)
+    assert sound is not None                      # the voxelizer's own grids take the short way
+    occupied, empty = torch.nonzero(grid[9] == 1), torch.nonzero(grid[9] == 0)
+    generator = torch.Generator().manual_seed(0)
+    accepted = refused = 0
+    for case in range(400):
+        voxels = occupied if case % 2 else empty
+        voxel = tuple(int(v) for v in voxels[int(torch.randint(len(voxels), (1,),
+                                                               generator=generator))])
+        channel = int(torch.randint(10, (1,), generator=generator))
+        edited = _edited(grid, channel, _FAULT_VALUES[case // 2 % len(_FAULT_VALUES)], voxel)
+        short = grid_check._plainly_sound(edited, scene.voxel_size)
+        try:
+            detailed = grid_check._checked_structure(edited, scene)
+        except Rejected:
+            assert short is None, f'case {case}: {channel=} {voxel=} accepted, checks refuse'
+            refused += 1
+            continue
+        assert short is not None, f'case {case}: {channel=} {voxel=} sound, not proven'
+        assert all(torch.equal(a, b) for a, b in zip(short, detailed))
+        accepted += 1
+    assert refused > 150 and accepted > 20            # both sides of the proof were exercised

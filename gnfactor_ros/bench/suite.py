@@ -4,7 +4,9 @@
   640x480 clouds of its frame -> cloud stage, per config; and the CPU's numpy path vs the torch
   path (the previous implementation) at 640x480, interleaved; the same against PerAct's
   algorithm (voxelizer_reference.DenseScatterVoxelizer), interleaved; the voxelizer node's step
-  (cloud -> grid message) from the occupied voxels vs through the dense grid, interleaved;
+  (cloud -> grid message) from the occupied voxels vs through the dense grid, interleaved; the
+  policy's input (grid message -> checked dense grid), check_grid's short proof vs its
+  detailed checks, interleaved;
 - attention: fused scaled_dot_product_attention vs einsum attention of the Perceiver's shapes;
 - policy forward (select_action's network pass) at the paper and cpu configs, fp32 and bf16
   (`gnfactor bench precision`, bench/precision.py: bf16's agreement with fp32 on bags);
@@ -25,9 +27,11 @@ from gnfactor_ros.bench.sim import bench_sim
 from gnfactor_ros.bench.timing import (BenchSettings, measure, measure_interleaved, Row,
                                        Timing)
 from gnfactor_ros.core.camera import CameraIntrinsics
+from gnfactor_ros.core.grid_check import check_grid
 from gnfactor_ros.core.synthetic_scene import render_tabletop
 from gnfactor_ros.core.voxelizer import Voxelizer
 from gnfactor_ros.core.voxelizer_reference import DenseScatterVoxelizer, reference_voxelize
+from gnfactor_ros.data import clouds
 from gnfactor_ros.data.clouds import grid_to_cloud, sparse_to_cloud
 from gnfactor_ros.model.attention import Attention
 from gnfactor_ros.model.batch import BatchKey, random_batch
@@ -96,6 +100,14 @@ def bench_voxelizer(settings: BenchSettings) -> list[Row]:
             lambda: grid_to_cloud(cloud_to_grid.voxelize(points, colors).grid, scene, 1),
             'via the dense grid (previous)',
             'identical message bytes; only occupied voxels are built', repeats))
+        # The policy runner's input: grid message -> dense grid -> check_grid, whose short
+        # proof (two passes) against the detailed checks alone (the previous check_grid).
+        message = sparse_to_cloud(cloud_to_grid.voxelize_sparse(points, colors), scene, 1)
+        rows.append(_interleaved_row(
+            f'{case}, policy: grid message -> checked grid',
+            lambda: check_grid(clouds.cloud_to_grid(message, scene), scene),
+            lambda: check_grid(clouds.cloud_to_grid(message, scene), scene, short_proof=False),
+            'detailed checks only (previous)', 'same verdicts (test_grid_check)', repeats))
     return rows
 
 

@@ -81,14 +81,59 @@ def check_voxels(xyz: np.ndarray, rgb: np.ndarray, scene: SceneConfig,
                            'inside its voxel')
 
 
-def check_grid(grid: torch.Tensor, scene: SceneConfig) -> None:
-    """Rejected unless `grid` (10, N, N, N) is a grid the voxelizer could have made."""
+def check_grid(grid: torch.Tensor, scene: SceneConfig, *, short_proof: bool = True) -> None:
+    """Rejected unless `grid` (10, N, N, N) is a grid the voxelizer could have made.
+
+    short_proof False: the detailed checks only (the previous check_grid, the bench's reference).
+    """
     n = scene.voxel_size
     if tuple(grid.shape) != (scene.grid_channels, n, n, n):
         raise Rejected('grid_mismatch', f'voxel grid shape {tuple(grid.shape)}: expected '
                        f'({scene.grid_channels}, {n}, {n}, {n})')
-    names = channel_names(scene)
     cpu = grid.detach().to('cpu', torch.float32)
+    # Two passes prove a sound grid sound (8 ms -> 1.5 ms at 40^3, 129 -> 20 ms at 100^3); the
+    # detailed checks run when the proof fails, to name the fault. They accept exactly the same
+    # grids (test_grid_check), so a grid they pass is used as they return it.
+    occupied = _plainly_sound(cpu, n) if short_proof else None
+    ijk, values = occupied if occupied is not None else _checked_structure(cpu, scene)
+    xyz, rgb = ((values[:, 0:3], values[:, 3:6]) if scene.channel_order == 'peract'
+                else (values[:, 3:6], values[:, 0:3]))
+    check_voxels(xyz.numpy(), rgb.numpy(), scene, ijk.numpy())
+
+
+def _wrong_index(values: torch.Tensor, ijk: torch.Tensor, n: int) -> torch.Tensor:
+    """(K,) True where an occupied voxel's index channels (K, 6:9) are not its index / N."""
+    return (values[:, 6:9] - ijk.to(torch.float32) / n).abs().amax(dim=1) > INDEX_TOLERANCE
+
+
+def _plainly_sound(cpu: torch.Tensor, n: int) -> tuple[torch.Tensor, torch.Tensor] | None:
+    """(ijk (K, 3), values (K, 10)) of the occupied voxels if the grid's structure is sound,
+    else None: two passes over the dense grid instead of _checked_structure's eight.
+
+    Sound: at least one voxel with occupancy exactly 1, every nonzero value of the grid in
+    such a voxel (so occupancy is 0 or 1 and empty voxels are all zero: a NaN or a feature in
+    an empty voxel is a nonzero value outside them), and those voxels' values finite with
+    index channels = index / N. It accepts exactly the grids _checked_structure passes
+    (test_grid_check checks both on the same faults).
+    """
+    ijk = torch.nonzero(cpu[9] == 1)                                  # (K, 3)
+    if len(ijk) == 0:
+        return None
+    values = cpu[:, ijk[:, 0], ijk[:, 1], ijk[:, 2]].T                # (K, 10)
+    if int(torch.count_nonzero(cpu)) != int(torch.count_nonzero(values)):
+        return None
+    if not bool(torch.isfinite(values).all()) or bool(_wrong_index(values, ijk, n).any()):
+        return None
+    return ijk, values
+
+
+def _checked_structure(cpu: torch.Tensor, scene: SceneConfig
+                       ) -> tuple[torch.Tensor, torch.Tensor]:
+    """(ijk (K, 3), values (K, 10)) of the occupied voxels, or Rejected naming the first fault:
+    a non-finite value, occupancy not 0/1, a value in an empty voxel, no occupied voxel, or a
+    wrong index channel (in that order)."""
+    n = scene.voxel_size
+    names = channel_names(scene)
     finite = torch.isfinite(cpu)
     if not bool(finite.all()):
         c, i, j, k = (int(v) for v in torch.nonzero(~finite)[0])
@@ -114,14 +159,10 @@ def check_grid(grid: torch.Tensor, scene: SceneConfig) -> None:
         raise Rejected('empty_grid', f'voxel grid has no occupied voxel (0 of {n}^3): nothing '
                        'to act on; expected the scene in the cameras\' view')
     values = cpu[:, ijk[:, 0], ijk[:, 1], ijk[:, 2]].T                # (K, 10)
-    index = values[:, 6:9]
-    expected = ijk.to(torch.float32) / n
-    wrong = (index - expected).abs().amax(dim=1) > INDEX_TOLERANCE    # (K,)
+    wrong = _wrong_index(values, ijk, n)                              # (K,)
     if bool(wrong.any()):
         row = int(torch.nonzero(wrong)[0])
         raise Rejected('grid_out_of_range', f'voxel grid index channels '
-                       f'{index[row].tolist()} at voxel {ijk[row].tolist()}: expected index / '
-                       f'N = {expected[row].tolist()}')
-    xyz, rgb = ((values[:, 0:3], values[:, 3:6]) if scene.channel_order == 'peract'
-                else (values[:, 3:6], values[:, 0:3]))
-    check_voxels(xyz.numpy(), rgb.numpy(), scene, ijk.numpy())
+                       f'{values[row, 6:9].tolist()} at voxel {ijk[row].tolist()}: expected '
+                       f'index / N = {(ijk[row].to(torch.float32) / n).tolist()}')
+    return ijk, values
