@@ -143,7 +143,7 @@ def test_one_channel_conv_equals_torch_conv3d_forward_and_backward():
     # The input gradient comes back in x's own layout: a transposed one made the autograd sum
     # with the read-out's gradient a strided add (73 ms of a 470 ms training step at 40^3).
     assert grads[0].is_contiguous()
-    # Without autograd the taps come from oneDNN's 1x1 conv instead of bmm: the same values.
+    # Without autograd (inference), at batch 1 and 2: the same values.
     with torch.no_grad():
         for batch in (1, 2):
             x = torch.randn(batch, 6, 5, 7, 4)

@@ -34,7 +34,6 @@ from torch import nn
 import torch.nn.functional as F
 
 from gnfactor_ros.model.config import HeadsConfig
-from gnfactor_ros.model.unet3d import onednn_applies
 from gnfactor_ros.model.volume_pool import volume_readout
 
 SPATIAL_SOFTMAX_TEMPERATURE = 0.01  # PerAct's constant: sharp enough to track a single peak
@@ -63,19 +62,12 @@ class OneChannelConv3d(nn.Conv3d):
         """(B, C, X, Y, Z) -> (B, 1, X, Y, Z)."""
         b, c, nx, ny, nz = x.shape
         taps = self.weight.reshape(c, 27).t()                        # (27, C), (dx, dy, dz) order
-        needs_grad = torch.is_grad_enabled() and (x.requires_grad or self.weight.requires_grad)
-        if onednn_applies(x, self.weight) and not needs_grad and x.is_contiguous():
-            # Inference: the same GEMM as oneDNN's 1x1 conv to 27 channels, which ran 1.55x
-            # MKL's bmm here (3.3 vs 5.1 ms at 64 x 40^3, 2-core AVX2 VM: MKL's skinny-GEMM
-            # path on this AMD CPU is slow).
-            y = torch.mkldnn_convolution(x, taps.contiguous().view(27, c, 1, 1, 1), None,
-                                         (0, 0, 0), (1, 1, 1), (1, 1, 1), 1)   # (B, 27, X, Y, Z)
-        else:
-            # bmm, not matmul: matmul folds (27, C) @ (B, C, N) into one (B N, C) GEMM whose
-            # input gradient comes back transposed, and adding that to the read-out's
-            # contiguous gradient of the same volume cost 73 ms of a 470 ms training step at
-            # 40^3 (strided add).
-            y = torch.bmm(taps.expand(b, 27, c), x.reshape(b, c, -1))  # (B, 27, X Y Z)
+        # bmm, not matmul: matmul folds (27, C) @ (B, C, N) into one (B N, C) GEMM whose input
+        # gradient comes back transposed, and adding that to the read-out's contiguous gradient
+        # of the same volume cost 73 ms of a 470 ms training step at 40^3 (strided add). bmm at
+        # inference too: oneDNN's 1x1 conv to 27 channels tied at 40^3 and made the paper
+        # forward 1.22x slower (3.63 vs 2.97 s, 2 threads, 2-core AVX2 VM).
+        y = torch.bmm(taps.expand(b, 27, c), x.reshape(b, c, -1))     # (B, 27, X Y Z)
         out = _ShiftedTapSum.apply(y.reshape(b, 27, nx, ny, nz))      # (B, X, Y, Z)
         return (out + self.bias.view(1, 1, 1, 1)).unsqueeze(1)
 
