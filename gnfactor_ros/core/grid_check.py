@@ -91,7 +91,7 @@ def check_grid(grid: torch.Tensor, scene: SceneConfig, *, short_proof: bool = Tr
         raise Rejected('grid_mismatch', f'voxel grid shape {tuple(grid.shape)}: expected '
                        f'({scene.grid_channels}, {n}, {n}, {n})')
     cpu = grid.detach().to('cpu', torch.float32)
-    # Two passes prove a sound grid sound (8 ms -> 1.5 ms at 40^3, 129 -> 20 ms at 100^3); the
+    # Two passes prove a sound grid sound (3.5 -> 1.5 ms at 40^3, 40 -> 10 ms at 100^3); the
     # detailed checks run when the proof fails, to name the fault. They accept exactly the same
     # grids (test_grid_check), so a grid they pass is used as they return it.
     occupied = _plainly_sound(cpu, n) if short_proof else None
