@@ -112,8 +112,9 @@ optim:
   bias_correction: true         # LAMB only
   max_weight_norm: null         # LAMB only
   batch_size: 2
-  # models/cpu: these 5000 steps, then resumed to 8000 on the 8000-step cosine (a warm
-  # restart; models/README.md): 450 episodes PerAct 51.6 -> 58.7%, GNFactor 58.2 -> 71.3%.
+  # models/cpu: these 5000 steps, then resumed to 8000 and to 12000, each on its own cosine
+  # (warm restarts; models/README.md): 450 episodes PerAct 51.6 -> 58.7 -> 62.4%, GNFactor
+  # 58.2 -> 71.3 -> 75.6%.
   iterations: 5000
 augment:
   # Off: the cell's demos already cover its layouts (a few cm, about +-15 deg), and on a CPU
